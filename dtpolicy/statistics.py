@@ -1,0 +1,40 @@
+"""Normalisation statistics and default prompts fitted from demonstrations."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from .config import Normalization
+from .trajectory import Trajectory
+
+MIN_STD = 1e-6
+
+
+def fit_normalization(trajectories: Sequence[Trajectory], action_low: Sequence[float] | None = None,
+                      action_high: Sequence[float] | None = None) -> Normalization:
+    """Observation and action mean/std over all steps; return scale = mean |episode return|.
+
+    Returns-to-go are divided by the scale so that an episode's initial
+    return-to-go is of order one. ``action_low``/``action_high`` (e.g. the
+    environment's action space bounds) clip the policy's actions.
+    """
+    obs = np.concatenate([t.observations for t in trajectories])
+    act = np.concatenate([t.actions for t in trajectories])
+    returns = np.array([t.episode_return for t in trajectories])
+    scale = float(np.mean(np.abs(returns)))
+    return Normalization(
+        obs_mean=obs.mean(0).tolist(),
+        obs_std=np.maximum(obs.std(0), MIN_STD).tolist(),
+        action_mean=act.mean(0).tolist(),
+        action_std=np.maximum(act.std(0), MIN_STD).tolist(),
+        return_scale=scale if scale > MIN_STD else 1.0,
+        action_low=None if action_low is None else [float(v) for v in np.broadcast_to(action_low, act.shape[1:])],
+        action_high=None if action_high is None else [float(v) for v in np.broadcast_to(action_high, act.shape[1:])],
+    )
+
+
+def best_return(trajectories: Sequence[Trajectory]) -> float:
+    """The highest episode return in the data: the default target-return prompt."""
+    return max(t.episode_return for t in trajectories)
