@@ -26,6 +26,7 @@ def build_model_card(config: DTConfig, n_parameters: int, n_trainable: int,
         if config.is_pretrained_backbone
         else f"compact GPT-2 ({config.n_layer} layers x {config.n_embd}, {config.n_head} head(s))"
     )
+    lora = f"r={config.lora.r}, alpha={config.lora.alpha} on {config.lora.target_modules}" if config.lora else "none"
     lines = [
         f"# Decision Transformer policy{f' for {config.task}' if config.task else ''}",
         "",
@@ -36,7 +37,7 @@ def build_model_card(config: DTConfig, n_parameters: int, n_trainable: int,
         f"| observation / action size | {config.obs_dim} / {config.act_dim} |",
         f"| context length K | {config.context_length} |",
         f"| backbone | {backbone} |",
-        f"| LoRA | {f'r={config.lora.r}, alpha={config.lora.alpha} on {config.lora.target_modules}' if config.lora else 'none'} |",
+        f"| LoRA | {lora} |",
         f"| base policy | {config.base_policy or '-'} |",
         f"| parameters (trainable) | {n_parameters:,} ({n_trainable:,}) |",
         f"| default target return | {config.target_return:g} |",
