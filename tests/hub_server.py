@@ -51,7 +51,7 @@ DEFAULT_USER = "dummy-user"
 _TYPE_PLURALS = {"models": "model", "datasets": "dataset", "spaces": "space", "kernels": "kernel"}
 _URL_PREFIXES = {"dataset": "datasets/", "space": "spaces/", "kernel": "kernels/"}
 _API_ACTIONS = {
-    "revision", "tree", "paths-info", "preupload", "commit", "commits", "refs", "branch", "tag", "resolve",
+    "revision", "tree", "paths-info", "preupload", "commit", "commits", "refs", "branch", "tag",
 }
 _SHA_RE = re.compile(r"[0-9a-f]{40}")
 _SHORT_SHA_RE = re.compile(r"[0-9a-f]{7,40}")

@@ -2,9 +2,13 @@
 
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
+import huggingface_hub
 import pytest
+from hub_server import HubServer
 from huggingface_hub import HfApi, constants, hf_hub_download, snapshot_download
 from huggingface_hub.errors import (
     EntryNotFoundError,
@@ -167,3 +171,28 @@ def test_upload_with_xet_enabled_client(hub_server, tmp_path, monkeypatch):
     assert hub_server.files(REPO) == {"config.json": b"{}", "w.bin": WEIGHTS}
     # same content again: client skips unchanged files (server returns their git oids) => no new commit
     assert _upload(tmp_path, {"config.json": b"{}", "w.bin": WEIGHTS}, "xet path") == sha
+
+
+def test_configure_client_is_undone_by_monkeypatch(tmp_path):
+    def state():
+        return (constants.ENDPOINT, constants.HUGGINGFACE_CO_URL_TEMPLATE, constants.HF_HUB_CACHE,
+                constants.HF_HUB_DISABLE_XET, huggingface_hub.hf_api.api.endpoint,
+                os.environ.get("HF_ENDPOINT"), os.environ.get("HF_TOKEN"))
+
+    before = state()
+    with pytest.MonkeyPatch.context() as mp, HubServer() as server:
+        server.configure_client(mp, home=tmp_path)
+        assert huggingface_hub.hf_api.api.endpoint == constants.ENDPOINT == server.url
+        assert state() != before
+    assert state() == before
+
+
+def test_subprocess_inherits_env(hub_server, tmp_path):
+    """A child process (e.g. a CLI under test) imports huggingface_hub fresh and reads the env vars."""
+    sha = hub_server.add_files(REPO, {"config.json": b'{"k": 1}'})
+    code = (
+        "import sys; from pathlib import Path; from huggingface_hub import snapshot_download; "
+        "p = Path(snapshot_download(sys.argv[1])); print(p.name, (p / 'config.json').read_text())"
+    )
+    out = subprocess.run([sys.executable, "-c", code, REPO], capture_output=True, text=True, check=True, timeout=60)
+    assert out.stdout.split(maxsplit=1) == [sha, '{"k": 1}\n']
