@@ -139,6 +139,33 @@ class DecisionTransformer(nn.Module):
         return rtg / self.config.normalization.return_scale
 
     # --- the network --------------------------------------------------------
+    def _finish_token(self, embedding: torch.Tensor, timesteps: torch.Tensor) -> torch.Tensor:
+        if self.embed_timestep is not None:
+            embedding = embedding + self.embed_timestep(timesteps.clamp(max=self.config.max_timestep - 1))
+        return self.embed_drop(self.embed_ln(embedding))
+
+    def embed_steps(self, returns_to_go: torch.Tensor, observations: torch.Tensor,
+                    timesteps: torch.Tensor) -> torch.Tensor:
+        """(..., 2, H) return-to-go and observation tokens; each token depends on its own step only."""
+        return torch.stack((self._finish_token(self.embed_return(returns_to_go), timesteps),
+                            self._finish_token(self.embed_obs(observations), timesteps)), dim=-2)
+
+    def embed_actions(self, actions: torch.Tensor, timesteps: torch.Tensor) -> torch.Tensor:
+        """(..., H) action tokens."""
+        return self._finish_token(self.embed_action(actions), timesteps)
+
+    def encode(self, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Run the backbone over (B, K, 3, H) tokens; returns (B, K, H) observation-token states."""
+        batch, steps = mask.shape
+        token_mask = mask.repeat_interleave(TOKENS_PER_STEP, dim=1).long()
+        position_ids = (token_mask.cumsum(dim=1) - 1).clamp(min=0)
+        hidden = self.backbone(
+            inputs_embeds=tokens.reshape(batch, TOKENS_PER_STEP * steps, self.n_embd),
+            attention_mask=token_mask,
+            position_ids=position_ids,
+        ).last_hidden_state
+        return hidden.reshape(batch, steps, TOKENS_PER_STEP, self.n_embd)[:, :, 1]
+
     def forward(
         self,
         returns_to_go: torch.Tensor,
@@ -159,21 +186,11 @@ class DecisionTransformer(nn.Module):
         Returns:
             (B, K, act_dim) normalised action predictions.
         """
-        batch, steps = mask.shape
-        tokens = torch.stack(
-            (self.embed_return(returns_to_go), self.embed_obs(observations), self.embed_action(actions)), dim=2
-        )  # (B, K, 3, H)
-        if self.embed_timestep is not None:
-            t = timesteps.clamp(max=self.config.max_timestep - 1)
-            tokens = tokens + self.embed_timestep(t).unsqueeze(2)
-        tokens = self.embed_drop(self.embed_ln(tokens.reshape(batch, TOKENS_PER_STEP * steps, self.n_embd)))
-        token_mask = mask.repeat_interleave(TOKENS_PER_STEP, dim=1).long()
-        position_ids = (token_mask.cumsum(dim=1) - 1).clamp(min=0)
-        hidden = self.backbone(
-            inputs_embeds=tokens, attention_mask=token_mask, position_ids=position_ids
-        ).last_hidden_state
-        obs_hidden = hidden.reshape(batch, steps, TOKENS_PER_STEP, self.n_embd)[:, :, 1]
-        return self.predict_action(obs_hidden)
+        tokens = torch.cat(
+            (self.embed_steps(returns_to_go, observations, timesteps),
+             self.embed_actions(actions, timesteps).unsqueeze(-2)), dim=-2
+        )  # (B, K, 3, H): R_t, o_t, a_t
+        return self.predict_action(self.encode(tokens, mask))
 
     def head_state_dict(self) -> dict[str, torch.Tensor]:
         """Weights of everything except the backbone (embeddings, head, layer norm)."""

@@ -122,14 +122,12 @@ class DTPolicy:
             self._t[starts] = 0
 
         model, context = self.model, self._context
-        rtg = torch.from_numpy(self._remaining.astype(np.float32)).to(self.device)
-        context.push(
-            model.normalize_return(rtg),
-            model.normalize_obs(torch.from_numpy(obs_arr.astype(np.float32)).to(self.device)),
-            torch.from_numpy(self._t).to(self.device),
-        )
-        prediction = model(*context.window())[:, -1]
-        context.set_last_action(prediction)
+        rtg = model.normalize_return(torch.from_numpy(self._remaining.astype(np.float32)).to(self.device))
+        obs_t = model.normalize_obs(torch.from_numpy(obs_arr.astype(np.float32)).to(self.device))
+        t = torch.from_numpy(self._t).to(self.device)
+        context.push(rtg, obs_t, t, model.embed_steps(rtg[:, None], obs_t, t))
+        prediction = model.predict_action(model.encode(*context.token_window())[:, -1])
+        context.set_last_action(prediction, model.embed_actions(prediction, t))
         action = model.denormalize_action(prediction).cpu().numpy()
         return action if self._batched else action[0]
 
@@ -149,7 +147,7 @@ class DTPolicy:
     def _episode_starts(self, n_envs: int, episode_start: Any) -> np.ndarray:
         if self._context is None:  # first call after reset(): every env starts
             self._context = RollingContext(n_envs, self.config.context_length, self.config.obs_dim,
-                                           self.config.act_dim, self.device)
+                                           self.config.act_dim, self.model.n_embd, self.device)
             self._remaining = np.zeros(n_envs)
             self._t = np.zeros(n_envs, dtype=np.int64)
             return np.ones(n_envs, dtype=bool)
