@@ -39,7 +39,7 @@ class TrainConfig:
         batch_size: windows per step.
         learning_rate: peak AdamW learning rate.
         weight_decay: AdamW weight decay.
-        warmup_steps: linear warmup length.
+        warmup_steps: linear warmup length (``None``: 10% of ``steps``).
         grad_clip: max gradient norm.
         seed: seeds the window sampler, dropout and new weights.
         checkpoint_dir: where to write checkpoints (``None``: no checkpoints).
@@ -51,7 +51,7 @@ class TrainConfig:
     batch_size: int = 64
     learning_rate: float = 1e-4
     weight_decay: float = 1e-5
-    warmup_steps: int = 500
+    warmup_steps: int | None = None
     grad_clip: float = 0.25
     seed: int = 0
     checkpoint_dir: str | None = None
@@ -62,6 +62,8 @@ class TrainConfig:
         for name in ("steps", "batch_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.warmup_steps is None:
+            self.warmup_steps = self.steps // 10
         if self.learning_rate <= 0 or self.grad_clip <= 0 or self.warmup_steps < 0 or self.checkpoint_every < 1:
             raise ValueError(f"invalid TrainConfig: {self}")
 
