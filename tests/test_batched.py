@@ -202,6 +202,19 @@ def test_cdr_with_process_noise_and_given_initial_state() -> None:
     _compare(out, singles)
 
 
+def test_cdr_continues_from_constructed_envs_without_reset() -> None:
+    envs = [_cg_make("convection_diffusion_reaction", **CDR_COMMON, **p, seed=10 + i) for i, p in enumerate(CDR_ROWS)]
+    batched = from_envs(envs)
+    acts = _actions(30, 3, 5)
+    out = _run_batched(batched, acts, reset=False)
+    singles = [_run_controlgym(e, acts[:, i], reset=False) for i, e in enumerate(envs)]
+    _compare(out, singles)
+    # a per-row "seed" parameter means what controlgym's constructor seed means (its constructor resets once)
+    seeded = make_batched("convection_diffusion_reaction", [{**p, "seed": 10 + i} for i, p in enumerate(CDR_ROWS)],
+                          **CDR_COMMON)  # fmt: skip
+    _compare(_run_batched(seeded, acts, reset=False), singles)
+
+
 # ---------------------------------------------------------------------------------------------------------- Burgers
 def test_burgers_matches_controlgym() -> None:
     """3 rows with different (nu, phi), short episodes (controlgym runs ~250 steps/s)."""
@@ -219,6 +232,7 @@ def test_burgers_from_envs_process_noise_and_chunking() -> None:
     common = {**BURGERS_COMMON, "process_noise_cov": 1e-4}
     envs = [_cg_make("burgers", **common, **p) for p in BURGERS_ROWS]
     batched = BatchedBurgersEnv.from_envs(envs, chunk_rows=2)
+    assert make_batched("burgers", 3, **common, chunk_rows=2).chunk_rows == 2
     acts = _actions(8, 3, 5)
     out = _run_batched(batched, acts, seed=[4, 5, 6])
     singles = [_run_controlgym(e, acts[:, i], seed=i + 4) for i, e in enumerate(envs)]

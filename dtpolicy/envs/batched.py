@@ -28,16 +28,25 @@ as ``truncated`` and frozen at its last good state, so no NaN/inf ever reaches t
 counter; call :meth:`reset` to start new episodes for the whole batch.
 
 Build from controlgym-style parameter dicts (``make_batched("burgers", [{"diffusivity_constant": 0.01,
-"control_sup_width": 0.1}, ...], n_state=64, ...)``) or from constructed controlgym envs (:func:`from_envs`).
+"control_sup_width": 0.1}, ...], n_state=64, ...)``) or from constructed controlgym envs (:func:`from_envs`, which
+continues from their current states and RNG states). Construction mirrors controlgym's constructors: a PDE batch
+resets once (so a per-row ``"seed"`` parameter means what controlgym's ``seed`` means), a linear batch samples a
+first state without observation noise.
+
+Measured against controlgym 1.0.0 (tests/test_batched.py, benchmarks/env_throughput.py): max abs differences
+<= 3e-14 on states/observations for the linear tasks and CDR, ~5e-13 after 100 Burgers steps (the Burgers algebra
+is regrouped, see :class:`BatchedBurgersEnv`); throughput at N = 256 about 100x controlgym for he1/ac4/CDR, 30x
+for cm3 and 25x for Burgers on one core.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 import warnings
 from collections.abc import Mapping, Sequence
 from types import ModuleType
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium
 import numpy as np
@@ -52,6 +61,10 @@ __all__ = [
     "from_envs",
     "LINEAR_IDS",
     "PDE_IDS",
+    "BURGERS_DEFAULTS",
+    "CDR_DEFAULTS",
+    "control_support",
+    "sensor_indices",
 ]
 
 LINEAR_IDS: tuple[str, ...] = (
@@ -61,7 +74,7 @@ LINEAR_IDS: tuple[str, ...] = (
 )  # fmt: skip
 PDE_IDS: tuple[str, ...] = ("burgers", "convection_diffusion_reaction")
 
-RngMode = str  # "per_row" | "shared"
+RngMode = Literal["per_row", "shared"]
 SeedLike = int | Sequence[int] | None
 
 
@@ -965,7 +978,8 @@ def make_batched(
             ``control_sup_width``, ``target_state``; linear: matrix overrides such as ``{"A": A_i, "B2": B2_i}``),
             or an int ``N`` for ``N`` identical rows.
         **kwargs: kwargs shared by every row (merged under each row's dict for PDEs; passed to the nominal
-            controlgym constructor for linear ids) plus ``seed``, ``rng``, ``divergence_threshold``.
+            controlgym constructor for linear ids) plus the simulator's own keywords (``seed``, ``rng``,
+            ``divergence_threshold``; Burgers also ``chunk_rows``).
     """
     if env_id in LINEAR_IDS:
         return BatchedLinearEnv.from_params(env_id, params, **kwargs)
@@ -976,7 +990,8 @@ def make_batched(
         cls = BatchedCDREnv
     else:
         raise ValueError(f"no batched simulator for {env_id!r}; supported: {PDE_IDS} and {LINEAR_IDS}")
-    own = {k: kwargs.pop(k) for k in ("seed", "rng", "divergence_threshold") if k in kwargs}
+    own_keys = [k for k, p in inspect.signature(cls.__init__).parameters.items() if p.kind is p.KEYWORD_ONLY]
+    own = {k: kwargs.pop(k) for k in own_keys if k in kwargs}
     rows: list[Mapping[str, Any]] = [{}] * params if isinstance(params, int) else list(params)
     return cls([{**kwargs, **r} for r in rows], **own)
 
