@@ -23,6 +23,7 @@ Usage::
 
     python benchmarks/perturbation_scales.py            # 5 episodes per member, about a minute
     python benchmarks/perturbation_scales.py --seeds 20 --tasks cm3
+    python benchmarks/perturbation_scales.py --pde      # the CDR and Burgers families instead
 """
 
 from __future__ import annotations
@@ -102,13 +103,49 @@ def episode_return(env, seed: int, controller: LQG | None) -> float:
             return total
 
 
+def pde_scales() -> None:
+    """Zero-control and N(0, 1)-action returns of each PDE split (one episode per member, seed = member index)."""
+    print("| task | split | members | zero: median / mean [min, max] | random N(0,1): median / mean [min, max] | "
+          "diverged |")
+    print("|---|---|---|---|---|---|")
+    for task in ("cdr", "burgers"):
+        for split in SPLITS:
+            zero, rand, diverged = [], [], 0
+            for spec in task_family(task, split, seed=0):
+                env = make(task, spec)
+                for store, scale in ((zero, 0.0), (rand, 1.0)):
+                    rng = np.random.default_rng(spec.index)
+                    env.reset(seed=spec.index)
+                    total = 0.0
+                    while True:
+                        _, reward, terminated, truncated, info = env.step(scale * rng.standard_normal(env.n_action))
+                        total += reward
+                        if terminated or truncated:
+                            diverged += info["diverged"]
+                            break
+                    store.append(total)
+
+            def fmt(v: list[float]) -> str:
+                return f"{np.median(v):.4g} / {np.mean(v):.4g} [{min(v):.4g}, {max(v):.4g}]"
+
+            print(f"| {task} | {split} | {len(zero)} | {fmt(zero)} | {fmt(rand)} | {diverged} |")
+    print("| cdr | paper return-to-go prompts | | (-1500, -300) | | |")
+    print("| burgers | paper return-to-go prompts | | (-150, -110) | | |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=5, help="episodes per family member")
     parser.add_argument("--tasks", nargs="+", default=["he1", "ac4", "cm3"])
     parser.add_argument("--modes", nargs="+", default=["continuous", "discrete"])
+    parser.add_argument("--pde", action="store_true", help="instead: zero-control and random-action returns of the "
+                        "CDR and Burgers families (one episode per member; Burgers takes about a minute)")
     args = parser.parse_args()
     t0 = time.time()
+    if args.pde:
+        pde_scales()
+        print(f"\n({time.time() - t0:.0f} s)")
+        return
     print("| task | mode | split | members | spectral radius (min-max) | zero: median / mean [5%, 95%] | "
           "lqg_nominal: median / mean [5%, 95%] | lqg_oracle: median / mean [5%, 95%] |")
     print("|---|---|---|---|---|---|---|---|")

@@ -239,6 +239,12 @@ def test_linear_divergence_is_flagged():
     *_, terminated, truncated, info = relaxed.step([0.0, 0.0])
     assert not terminated and info["diverged"] is False
 
+    relaxed = make("ac4", max_abs_state=None)  # an infinite state is caught without a threshold
+    relaxed.reset(seed=0)
+    relaxed.inner.A = np.full_like(relaxed.inner.A, np.inf)
+    *_, terminated, truncated, info = relaxed.step([0.0])
+    assert terminated and info["diverged"]
+
     env = make("cm3")  # a NaN appearing in the state (e.g. corrupted matrices) is caught too
     env.reset(seed=0)
     env.inner.A = env.inner.A.copy()

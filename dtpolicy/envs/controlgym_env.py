@@ -25,6 +25,7 @@ transition) and the reward of ``(x_t, u_t)``; ``info["state"]`` is a copy of ``x
 from __future__ import annotations
 
 import importlib
+import math
 import warnings
 from typing import Any
 
@@ -243,17 +244,19 @@ class ControlGymEnv(gym.Env):
                 warnings.simplefilter("ignore", RuntimeWarning)
                 obs, reward, _, _, info = inner.step(u)
         state = np.array(inner.state, dtype=np.float64)
-        if reason is None:
-            if not np.all(np.isfinite(state)):
+        peak = float(np.abs(state).max())  # NaN if any entry is NaN
+        limit = math.inf if self.max_abs_state is None else self.max_abs_state
+        if reason is None and not (math.isfinite(peak) and peak <= limit):
+            if not math.isfinite(peak):
                 reason = "the state became non-finite"
-            elif self.max_abs_state is not None and np.max(np.abs(state)) > self.max_abs_state:
-                reason = f"max|state| = {np.max(np.abs(state)):.3g} exceeds max_abs_state = {self.max_abs_state:g}"
+            elif peak > limit:
+                reason = f"max|state| = {peak:.3g} exceeds max_abs_state = {limit:g}"
         reward = float(reward)
-        if not np.isfinite(reward):
+        if not math.isfinite(reward):
             reason = reason or "the reward is not finite"
             reward = _NEG_MAX
         obs = np.array(obs, dtype=np.float64)
-        if not np.all(np.isfinite(obs)):
+        if not np.isfinite(obs).all():
             reason = reason or "the observation is not finite"
             obs = self._last_obs.copy()
         self._last_obs = obs
