@@ -53,6 +53,9 @@ class DTPolicy:
         >>> action = policy.act(obs, reward)                    # doctest: +SKIP
     """
 
+    #: ``act`` accepts a batch of observations (one row per environment)
+    supports_batch = True
+
     def __init__(self, config: DTConfig, device: str | torch.device = "cpu", *,
                  model: DecisionTransformer | None = None) -> None:
         if config.is_pretrained_backbone and config.lora is None:

@@ -1,0 +1,181 @@
+"""Evaluate any controller (a DTPolicy, a reference controller, a behaviour policy) on a task split.
+
+A controller is anything with ``reset()`` and ``act(obs, reward)``. Controllers
+that also accept a batch of observations (``supports_batch = True``, as
+:class:`~dtpolicy.DTPolicy` does) run all episodes of a task at once on the
+batched simulator, which reproduces controlgym's episodes for the same seeds;
+the others run episode by episode on :class:`~dtpolicy.envs.ControlGymEnv`.
+
+A diverged episode (the simulation blew up) ends early and keeps the rewards it
+earned until then; it is counted in ``diverged`` so it is never mistaken for a
+good one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from .envs.tasks import TaskSpec, task_family
+from .trajectory import Trajectory
+
+_SPLIT_IDS = {"train": 0, "test_in": 1, "test_out": 2, "nominal": 3, "custom": 4}
+
+
+def episode_seeds(spec: TaskSpec, n_episodes: int, seed: int) -> list[int]:
+    """Deterministic, task-specific episode seeds (distinct across splits, tasks and base seeds)."""
+    sequence = np.random.SeedSequence([seed, _SPLIT_IDS.get(spec.split, 9), spec.index, 0xE7A1])
+    return [int(s) for s in sequence.generate_state(n_episodes, dtype=np.uint32)]
+
+
+@dataclass
+class TaskResult:
+    """Episode returns of one controller on one task."""
+
+    spec: dict[str, Any]
+    returns: list[float]
+    diverged: int = 0
+
+    @property
+    def mean(self) -> float:
+        """Mean episode return."""
+        return float(np.mean(self.returns))
+
+
+@dataclass
+class EvaluationResult:
+    """Returns on every task of a split, with optional normalisation against reference returns."""
+
+    task: str
+    split: str
+    controller: str
+    n_episodes: int
+    tasks: list[TaskResult] = field(default_factory=list)
+
+    def mean_returns(self) -> np.ndarray:
+        """Mean return per task."""
+        return np.array([t.mean for t in self.tasks])
+
+    def normalized_scores(self, expert: Sequence[float], medium: Sequence[float]) -> np.ndarray:
+        """Per-task ``(R - R_medium) / (R_expert - R_medium)``: expert = 1, medium = 0 (the paper's score)."""
+        expert, medium = np.asarray(expert, float), np.asarray(medium, float)
+        if expert.shape != (len(self.tasks),) or medium.shape != expert.shape:
+            raise ValueError(f"need one expert and one medium return per task ({len(self.tasks)})")
+        return (self.mean_returns() - medium) / (expert - medium)
+
+    def ceiling_fraction(self, zero: Sequence[float], ceiling: Sequence[float]) -> np.ndarray:
+        """Per-task fraction of the way from zero control to the optimal (LQG) return."""
+        zero, ceiling = np.asarray(zero, float), np.asarray(ceiling, float)
+        return (self.mean_returns() - zero) / (ceiling - zero)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable form."""
+        return {**asdict(self), "mean_returns": self.mean_returns().tolist()}
+
+    def save(self, path: str | Path) -> Path:
+        """Write as JSON."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.to_dict(), indent=2))
+        return path
+
+
+ControllerFactory = Callable[[TaskSpec, Any], Any]
+
+
+def run_episodes(controller: Any, spec: TaskSpec, seeds: Sequence[int], batched: bool | None = None,
+                 record: bool = False) -> tuple[np.ndarray, np.ndarray, list[Trajectory]]:
+    """Run one episode per seed of task ``spec``; returns (returns, diverged flags, trajectories if ``record``)."""
+    from .envs import make
+
+    envs = [make(spec.task, params=spec) for _ in seeds]
+    first = [env.reset(seed=int(s))[0] for env, s in zip(envs, seeds, strict=True)]
+    if batched is None:
+        batched = bool(getattr(controller, "supports_batch", False))
+    if batched:
+        return _run_batched(controller, envs, np.stack(first), record)
+    returns, diverged, trajectories = [], [], []
+    for env, obs in zip(envs, first, strict=True):
+        controller.reset()
+        reward, total, rows = None, 0.0, []
+        while True:
+            action = controller.act(obs, reward)
+            rows.append((obs, action))
+            obs, reward, terminated, truncated, info = env.step(action)
+            total += reward
+            rows[-1] += (reward,)
+            if terminated or truncated:
+                break
+        returns.append(total)
+        diverged.append(bool(info.get("diverged", False)))
+        if record:
+            trajectories.append(_trajectory(rows, spec))
+    return np.array(returns), np.array(diverged), trajectories
+
+
+def _run_batched(controller: Any, envs: list, first_obs: np.ndarray, record: bool):
+    from .envs.batched import from_envs
+
+    sim = from_envs([env.inner for env in envs], divergence_threshold=envs[0].max_abs_state or math.inf)
+    n = len(envs)
+    obs, reward = first_obs, None
+    totals, alive = np.zeros(n), np.ones(n, dtype=bool)
+    steps: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    controller.reset()
+    while alive.any():
+        action = np.asarray(controller.act(obs, reward), dtype=np.float64)
+        next_obs, reward, terminated, truncated, info = sim.step(action)
+        reward = np.where(alive, reward, 0.0)
+        totals += reward
+        steps.append((obs, action, reward))
+        alive &= ~(np.asarray(terminated) | np.asarray(truncated))
+        obs = next_obs
+    diverged = np.asarray(sim.diverged, dtype=bool)
+    trajectories = []
+    if record:
+        for i in range(n):  # a diverged row ends with the step that diverged, as on ControlGymEnv
+            length = int(sim.diverged_at[i]) + 1 if diverged[i] else len(steps)
+            trajectories.append(_trajectory([(o[i], a[i], r[i]) for o, a, r in steps[:length]], envs[i].task_spec))
+    return totals, diverged, trajectories
+
+
+def _trajectory(rows: list[tuple], spec: TaskSpec) -> Trajectory:
+    obs, act, rew = (np.array([r[k] for r in rows]) for k in range(3))
+    return Trajectory(obs, act, rew, metadata={"task": spec.to_dict()})
+
+
+def evaluate(make_controller: ControllerFactory | Any, task: str, split: str = "test_in", n_episodes: int = 10,
+             seed: int = 0, specs: Sequence[TaskSpec] | None = None, name: str | None = None,
+             progress: bool = True, batched: bool | None = None) -> EvaluationResult:
+    """Run ``n_episodes`` per task of ``split`` and collect the returns.
+
+    Args:
+        make_controller: a controller used for every task, or ``f(spec, env) -> controller``
+            building one per task (e.g. an LQG on that task's true model, or a policy
+            fine-tuned on that task's demonstrations).
+        task: task family name (``he1``, ``ac4``, ``cm3``, ``cdr``, ``burgers``).
+        split: ``train``, ``test_in``, ``test_out`` or ``nominal``.
+        n_episodes: episodes per task.
+        seed: base of the episode seeds (:func:`episode_seeds`).
+        specs: evaluate these tasks instead of the split's.
+        name: label stored in the result.
+        progress: tqdm bar over tasks.
+        batched: force or forbid the batched path (default: the controller's ``supports_batch``).
+    """
+    from .envs import make
+
+    specs = list(specs) if specs is not None else task_family(task, split)
+    factory = make_controller if callable(make_controller) and not hasattr(make_controller, "act") else None
+    result = EvaluationResult(task, split, name or type(make_controller).__name__, n_episodes)
+    for spec in tqdm(specs, desc=f"{task}/{split}", disable=not progress, unit="task"):
+        controller = factory(spec, make(spec.task, params=spec)) if factory else make_controller
+        returns, diverged, _ = run_episodes(controller, spec, episode_seeds(spec, n_episodes, seed), batched)
+        result.tasks.append(TaskResult(spec.to_dict(), returns.tolist(), int(diverged.sum())))
+    return result
