@@ -11,6 +11,12 @@ a controlgym env with :meth:`LinearModel.from_controlgym` (this package never im
 * :class:`H2HinfController` - output-feedback H2/H-infinity (game) controller with robustness parameter gamma.
 * :class:`StaticOutputFeedback` - memoryless linear baseline; :func:`closed_loop_expected_return` scores
   any of the linear controllers exactly on any linear model (e.g. a perturbed one).
+
+Robustness caveat (he1): the finite-horizon designs are exact optima on their own model but rely on he1's
+exact output cancellation (``Q - S R^-1 S' = 0``) and noise-free sensor; designed on the nominal model they
+diverge on perturbed he1 systems, while ``H2HinfController(..., stationary=True)`` (stabilising algebraic
+Riccati solutions) stays near -13 to -14. See ``LinearModel.regularized`` for a middle ground.
+``python -m dtpolicy.references`` prints Monte Carlo and exact returns on the nominal tasks.
 """
 
 from ._design import InfeasibleDesignError

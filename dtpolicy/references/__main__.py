@@ -62,6 +62,10 @@ def main(argv: list[str] | None = None) -> None:
         for gamma in sorted({round(1.05 * g_min, 4), grid[0], 100.0}):
             ctrl = H2HinfController(model, gamma)
             _row(task, f"H2Hinf gamma={gamma:g} (min {g_min:.3g})", env, ctrl, ctrl.expected_return_on(model), seeds)
+        g_stat = min_feasible_gamma(model, stationary=True, rtol=1e-2)
+        for gamma in sorted({round(1.05 * g_stat, 4), 100.0}):
+            ctrl = H2HinfController(model, gamma, stationary=True)
+            _row(task, f"H2Hinf stationary gamma={gamma:g}", env, ctrl, ctrl.expected_return_on(model), seeds)
 
 
 if __name__ == "__main__":

@@ -38,6 +38,9 @@ class LinearFeedbackController:
     ``(n_envs, p)`` (fixed between resets) and returns ``(m,)`` or ``(n_envs, m)``.
     """
 
+    supports_batch = True
+    """``act`` takes ``(n_envs, p)`` batches (for ``dtpolicy.evaluation``'s batched path)."""
+
     def __init__(self, E0: np.ndarray, e0: np.ndarray, F: np.ndarray, G: np.ndarray, f: np.ndarray,
                  H: np.ndarray, h: np.ndarray) -> None:
         self.E0 = np.asarray(E0, dtype=np.float64)

@@ -18,6 +18,9 @@ class ZeroController:
             controlgym env) or an ``action_space`` (a gymnasium env).
     """
 
+    supports_batch = True
+    """``act`` takes ``(n_envs, p)`` batches."""
+
     def __init__(self, n_action: int | Any) -> None:
         if isinstance(n_action, (int, np.integer)):
             self.n_action = int(n_action)
