@@ -52,7 +52,8 @@ class HFReferenceLoop:
     def act(self, obs: np.ndarray, reward: np.ndarray | None) -> np.ndarray:
         if reward is not None:  # close the previous step, as the documented loop does
             self.rewards[:, -1] = torch.as_tensor(reward, dtype=torch.float32)
-            self.returns = torch.cat([self.returns, self.returns[:, -1:] - torch.as_tensor(reward, dtype=torch.float32)[:, None]], dim=1)
+            step_reward = torch.as_tensor(reward, dtype=torch.float32)[:, None]
+            self.returns = torch.cat([self.returns, self.returns[:, -1:] - step_reward], dim=1)
             self.t += 1
             self.timesteps = torch.cat([self.timesteps, torch.full((self.n_envs, 1), self.t)], dim=1)
         self.states = torch.cat([self.states, torch.as_tensor(obs, dtype=torch.float32)[:, None]], dim=1)
