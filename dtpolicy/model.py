@@ -15,6 +15,7 @@ from torch import nn
 from transformers import GPT2Config, GPT2Model
 
 from .config import DTConfig
+from .fast_forward import fast_forward, supports_fast_forward
 
 TOKENS_PER_STEP = 3
 
@@ -159,11 +160,13 @@ class DecisionTransformer(nn.Module):
         batch, steps = mask.shape
         token_mask = mask.repeat_interleave(TOKENS_PER_STEP, dim=1).long()
         position_ids = (token_mask.cumsum(dim=1) - 1).clamp(min=0)
-        hidden = self.backbone(
-            inputs_embeds=tokens.reshape(batch, TOKENS_PER_STEP * steps, self.n_embd),
-            attention_mask=token_mask,
-            position_ids=position_ids,
-        ).last_hidden_state
+        embeds = tokens.reshape(batch, TOKENS_PER_STEP * steps, self.n_embd)
+        gpt2 = self.gpt2
+        if not self.training and supports_fast_forward(gpt2):
+            hidden = fast_forward(gpt2, embeds, position_ids, token_mask.bool())
+        else:
+            hidden = self.backbone(inputs_embeds=embeds, attention_mask=token_mask,
+                                   position_ids=position_ids).last_hidden_state
         return hidden.reshape(batch, steps, TOKENS_PER_STEP, self.n_embd)[:, :, 1]
 
     def forward(
@@ -191,6 +194,12 @@ class DecisionTransformer(nn.Module):
              self.embed_actions(actions, timesteps).unsqueeze(-2)), dim=-2
         )  # (B, K, 3, H): R_t, o_t, a_t
         return self.predict_action(self.encode(tokens, mask))
+
+    @property
+    def gpt2(self) -> GPT2Model:
+        """The plain GPT-2 module inside the backbone (beneath any peft wrapper)."""
+        backbone = self.backbone
+        return backbone.get_base_model() if hasattr(backbone, "get_base_model") else backbone
 
     def head_state_dict(self) -> dict[str, torch.Tensor]:
         """Weights of everything except the backbone (embeddings, head, layer norm)."""
