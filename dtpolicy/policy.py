@@ -176,11 +176,10 @@ class DTPolicy:
         return arr
 
     def _target_for(self, n_envs: int) -> np.ndarray:
-        target = np.broadcast_to(np.asarray(self._target, dtype=np.float64), (n_envs,)) \
-            if np.ndim(self._target) == 0 or np.size(self._target) == n_envs else None
-        if target is None:
-            raise ValueError(f"reset() got {np.size(self._target)} target returns for {n_envs} environments")
-        return target
+        target = np.asarray(self._target, dtype=np.float64)
+        if target.ndim == 1 and target.shape != (n_envs,):
+            raise ValueError(f"reset() got {target.size} target returns for {n_envs} environments")
+        return np.broadcast_to(target, (n_envs,))
 
     # ------------------------------------------------------------------ training
     def finetune(self, trajectories: Sequence[Trajectory], steps: int = 300, batch_size: int = 64,

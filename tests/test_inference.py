@@ -52,6 +52,9 @@ def test_act_before_reset_and_bad_inputs():
         policy.act(np.zeros((2, 3)), np.zeros(2))
     with pytest.raises(ValueError, match="finite number"):
         policy.reset(target_return=float("nan"))
+    policy.reset(target_return=[1.0, 2.0])
+    with pytest.raises(ValueError, match="got 2 target returns for 3 environments"):
+        policy.act(np.zeros((3, 3)))
 
 
 def test_inference_windows_equal_training_windows():
