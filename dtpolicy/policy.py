@@ -149,6 +149,7 @@ class DTPolicy:
 
     def _episode_starts(self, n_envs: int, episode_start: Any) -> np.ndarray:
         if self._context is None:  # first call after reset(): every env starts
+            self._target_for(n_envs)  # validate before allocating anything
             self._context = RollingContext(n_envs, self.config.context_length, self.config.obs_dim,
                                            self.config.act_dim, self.model.n_embd, self.device)
             self._remaining = np.zeros(n_envs)

@@ -55,6 +55,7 @@ def test_act_before_reset_and_bad_inputs():
     policy.reset(target_return=[1.0, 2.0])
     with pytest.raises(ValueError, match="got 2 target returns for 3 environments"):
         policy.act(np.zeros((3, 3)))
+    assert policy.act(np.zeros((2, 3))).shape == (2, 2)  # the failed call left nothing half-made
 
 
 def test_inference_windows_equal_training_windows():
