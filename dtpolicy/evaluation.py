@@ -179,3 +179,104 @@ def evaluate(make_controller: ControllerFactory | Any, task: str, split: str = "
         returns, diverged, _ = run_episodes(controller, spec, episode_seeds(spec, n_episodes, seed), batched)
         result.tasks.append(TaskResult(spec.to_dict(), returns.tolist(), int(diverged.sum())))
     return result
+
+
+# ---------------------------------------------------------------------- k-shot and named controllers
+def kshot_factory(policy: Any, dataset: Any, split: str, k: int = 10, steps: int = 200, seed: int = 0,
+                  **finetune_kwargs: Any) -> ControllerFactory:
+    """A factory that fine-tunes a copy of ``policy`` on each task's first ``k`` demonstrations.
+
+    ``dataset`` is an :class:`~dtpolicy.data.offline.OfflineDataset`; the original policy is untouched.
+    """
+
+    def make(spec: TaskSpec, env: Any) -> Any:
+        adapted = policy.copy()
+        adapted.finetune(dataset.demonstrations(split, spec.index, k), steps=steps, seed=seed, progress=False,
+                         **finetune_kwargs)
+        return adapted
+
+    return make
+
+
+REFERENCE_NAMES = ("zero", "ceiling", "expert", "medium")
+
+
+def named_controller(name: str, dataset: Any = None, split: str = "test_in") -> ControllerFactory | Any:
+    """``zero``, ``ceiling`` (LQG on the true model / LQ tracking for CDR), ``expert``/``medium`` (the
+    dataset's behaviour policies), or anything ``DTPolicy.from_pretrained`` accepts."""
+    if name == "zero":
+        from .references import ZeroController
+
+        return lambda spec, env: ZeroController(env.n_action)
+    if name == "ceiling":
+        from .references import FiniteHorizonLQG, LQTrackingController
+
+        def ceiling(spec: TaskSpec, env: Any) -> Any:
+            if spec.task == "burgers":
+                raise ValueError("Burgers has no model-based ceiling")
+            return LQTrackingController(env) if spec.task == "cdr" else FiniteHorizonLQG(env)
+
+        return ceiling
+    if name in ("expert", "medium"):
+        if dataset is None:
+            raise ValueError(f"{name!r} needs the dataset that holds the behaviour policies")
+        return lambda spec, env: dataset.policy(dataset.policy_name(split, spec.index, name))
+    from .policy import DTPolicy
+
+    return DTPolicy.from_pretrained(name)
+
+
+def summarize(result: EvaluationResult, references: list[dict[str, Any]]) -> dict[str, Any]:
+    """Normalised scores (expert = 1, medium = 0) and ceiling fractions, per task and mean +- std."""
+    expert = [r["expert"] for r in references]
+    medium = [r["medium"] for r in references]
+    scores = result.normalized_scores(expert, medium)
+    out: dict[str, Any] = {
+        "controller": result.controller, "task": result.task, "split": result.split,
+        "n_episodes": result.n_episodes, "mean_returns": result.mean_returns().tolist(),
+        "normalized": scores.tolist(), "normalized_mean": float(scores.mean()), "normalized_std": float(scores.std()),
+        "diverged": [t.diverged for t in result.tasks],
+    }
+    if all(r.get("ceiling") is not None for r in references):
+        fraction = result.ceiling_fraction([r["zero"] for r in references], [r["ceiling"] for r in references])
+        out.update(ceiling_fraction=fraction.tolist(), ceiling_fraction_mean=float(fraction.mean()))
+    return out
+
+
+def _command(args: Any) -> int:
+    from .data.offline import OfflineDataset
+
+    dataset = OfflineDataset(args.dataset, args.task)
+    controller = named_controller(args.policy, dataset, args.split)
+    if args.kshot:
+        if not hasattr(controller, "finetune"):
+            raise ValueError("--kshot needs a DT policy")
+        controller = kshot_factory(controller, dataset, args.split, args.kshot, args.kshot_steps)
+    result = evaluate(controller, args.task, args.split, args.episodes, args.seed, specs=dataset.specs(args.split),
+                      name=args.policy + (f" ({args.kshot}-shot)" if args.kshot else " (0-shot)"))
+    summary = summarize(result, dataset.reference_returns(args.split))
+    for i, (ret, score) in enumerate(zip(summary["mean_returns"], summary["normalized"], strict=True)):
+        print(f"{args.task} {args.split} task {i}: return {ret:.4g}  normalised {score:.3f}")
+    line = f"{summary['controller']}: normalised {summary['normalized_mean']:.3f} +- {summary['normalized_std']:.3f}"
+    if "ceiling_fraction_mean" in summary:
+        line += f", {summary['ceiling_fraction_mean']:.1%} of the way from zero control to the ceiling"
+    print(line)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({"summary": summary, "result": result.to_dict()}, indent=2))
+    return 0
+
+
+def register(subparsers: Any) -> None:
+    """Add ``dtpolicy evaluate``."""
+    p = subparsers.add_parser("evaluate", help="evaluate a policy or reference controller on a task split")
+    p.add_argument("policy", help=f"zoo name, folder, Hub id, or one of {', '.join(REFERENCE_NAMES)}")
+    p.add_argument("--task", required=True)
+    p.add_argument("--split", default="test_in", choices=["train", "test_in", "test_out"])
+    p.add_argument("--episodes", type=int, default=10, help="episodes per task")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--dataset", default="datasets", help="dataset root (reference returns, demonstrations)")
+    p.add_argument("--kshot", type=int, default=0, help="fine-tune on this many demonstrations per task first")
+    p.add_argument("--kshot-steps", type=int, default=200)
+    p.add_argument("--json", default=None, help="write the results here")
+    p.set_defaults(func=_command)
