@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 #: modules that add subcommands (each defines ``register(subparsers)``)
-COMMAND_MODULES: list[str] = []
+COMMAND_MODULES: list[str] = ["dtpolicy.data.collect", "dtpolicy.evaluation", "dtpolicy.recipes"]
 
 
 def _list(args: argparse.Namespace) -> int:
