@@ -69,7 +69,7 @@ def train_recipe(recipe: Recipe, out: str | Path | None = None, checkpoint_dir: 
     Returns ``(policy, seconds)``.
     """
     from .config import DTConfig
-    from .data.dataset import OfflineDataset
+    from .data.offline import OfflineDataset
     from .policy import DTPolicy
     from .training import TrainConfig, Trainer
 
