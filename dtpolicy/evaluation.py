@@ -151,9 +151,36 @@ def _trajectory(rows: list[tuple], spec: TaskSpec) -> Trajectory:
     return Trajectory(obs, act, rew, metadata={"task": spec.to_dict()})
 
 
+def run_seeded_episodes(controller: Any, spec: TaskSpec, env_seeds: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Episodes on the batched simulator with controlgym's own per-episode seeds (``env_seed`` in a dataset):
+    the very episodes a dataset's reference returns were measured on. Returns (returns, diverged flags)."""
+    from .behaviour.rollout import run_batch
+    from .behaviour.vec_env import batched_env
+
+    rollout = run_batch(batched_env(spec.task, [spec] * len(env_seeds), divergence_threshold=1e10), controller,
+                        seed=[int(s) for s in env_seeds], record=False)
+    return rollout.returns, rollout.diverged
+
+
+def reference_seeds(dataset: Any, split: str, n_episodes: int | None = None) -> Callable[[TaskSpec], list[int]]:
+    """Per task, the simulator seeds of the dataset's first ``n_episodes`` (default: all) reference episodes."""
+
+    def seeds(spec: TaskSpec) -> list[int]:
+        episodes = [t for t in dataset.trajectories(split, "zero", spec.index) if t.metadata.get("role") == "reference"]
+        if n_episodes is None:
+            return [int(t.metadata["env_seed"]) for t in episodes]
+        if len(episodes) < n_episodes:
+            raise ValueError(f"{split} task {spec.index} has {len(episodes)} reference episodes; "
+                             f"asked for {n_episodes}")
+        return [int(t.metadata["env_seed"]) for t in episodes[:n_episodes]]
+
+    return seeds
+
+
 def evaluate(make_controller: ControllerFactory | Any, task: str, split: str = "test_in", n_episodes: int = 10,
              seed: int = 0, specs: Sequence[TaskSpec] | None = None, name: str | None = None,
-             progress: bool = True, batched: bool | None = None) -> EvaluationResult:
+             progress: bool = True, batched: bool | None = None,
+             env_seeds: Callable[[TaskSpec], Sequence[int]] | None = None) -> EvaluationResult:
     """Run ``n_episodes`` per task of ``split`` and collect the returns.
 
     Args:
@@ -168,6 +195,9 @@ def evaluate(make_controller: ControllerFactory | Any, task: str, split: str = "
         name: label stored in the result.
         progress: tqdm bar over tasks.
         batched: force or forbid the batched path (default: the controller's ``supports_batch``).
+        env_seeds: per task, controlgym simulator seeds to run instead (e.g. :func:`reference_seeds`, so
+            that a policy is scored on the same episodes as the dataset's reference returns); needs a
+            controller that acts on batches.
     """
     from .envs import make
 
@@ -176,7 +206,10 @@ def evaluate(make_controller: ControllerFactory | Any, task: str, split: str = "
     result = EvaluationResult(task, split, name or type(make_controller).__name__, n_episodes)
     for spec in tqdm(specs, desc=f"{task}/{split}", disable=not progress, unit="task"):
         controller = factory(spec, make(spec.task, params=spec)) if factory else make_controller
-        returns, diverged, _ = run_episodes(controller, spec, episode_seeds(spec, n_episodes, seed), batched)
+        if env_seeds is not None:
+            returns, diverged = run_seeded_episodes(controller, spec, env_seeds(spec))
+        else:
+            returns, diverged, _ = run_episodes(controller, spec, episode_seeds(spec, n_episodes, seed), batched)
         result.tasks.append(TaskResult(spec.to_dict(), returns.tolist(), int(diverged.sum())))
     return result
 
@@ -252,8 +285,9 @@ def _command(args: Any) -> int:
         if not hasattr(controller, "finetune"):
             raise ValueError("--kshot needs a DT policy")
         controller = kshot_factory(controller, dataset, args.split, args.kshot, args.kshot_steps)
-    result = evaluate(controller, args.task, args.split, args.episodes, args.seed, specs=dataset.specs(args.split),
-                      name=args.policy + (f" ({args.kshot}-shot)" if args.kshot else " (0-shot)"))
+    result = evaluate(controller, args.task, args.split, args.episodes or 0, args.seed, specs=dataset.specs(args.split),
+                      name=args.policy + (f" ({args.kshot}-shot)" if args.kshot else " (0-shot)"),
+                      env_seeds=reference_seeds(dataset, args.split, args.episodes))
     summary = summarize(result, dataset.reference_returns(args.split))
     for i, (ret, score) in enumerate(zip(summary["mean_returns"], summary["normalized"], strict=True)):
         print(f"{args.task} {args.split} task {i}: return {ret:.4g}  normalised {score:.3f}")
@@ -273,7 +307,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("policy", help=f"zoo name, folder, Hub id, or one of {', '.join(REFERENCE_NAMES)}")
     p.add_argument("--task", required=True)
     p.add_argument("--split", default="test_in", choices=["train", "test_in", "test_out"])
-    p.add_argument("--episodes", type=int, default=10, help="episodes per task")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="episodes per task (default: all of the dataset's reference episodes, on their seeds)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--dataset", default="datasets", help="dataset root (reference returns, demonstrations)")
     p.add_argument("--kshot", type=int, default=0, help="fine-tune on this many demonstrations per task first")
