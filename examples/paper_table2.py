@@ -6,7 +6,7 @@ fine-tuning on each task's first k expert demonstrations, with the zero,
 medium, expert and ceiling (LQG / LQ tracking) references beside it. Results go
 to ``results/table2-<task>.json``; ``--markdown`` prints the table rows.
 
-    python examples/paper_table2.py he1 ac4 cm3 cdr burgers --episodes 10 --kshot 10
+    python examples/paper_table2.py he1 ac4 cm3 cdr burgers --kshot 10 --kshot-steps 50
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 
 from dtpolicy import DTPolicy
 from dtpolicy.data.offline import OfflineDataset
-from dtpolicy.evaluation import evaluate, kshot_factory, summarize
+from dtpolicy.evaluation import evaluate, kshot_factory, reference_seeds, summarize
 
 PAPER = {  # Table II: DT (0-shot), DT (10-shot)
     ("he1", "test_in"): ("0.860 ± 0.107", "0.979 ± 0.134"), ("he1", "test_out"): ("0.728 ± 0.137", "1.017 ± 0.159"),
@@ -40,12 +40,13 @@ def run(task: str, policy_name: str, dataset_root: str, episodes: int, k: int, s
         refs = dataset.reference_returns(split)
         specs = dataset.specs(split)
         start = time.perf_counter()
-        zero_shot = summarize(evaluate(policy, task, split, episodes, seed, specs=specs, name="DT 0-shot",
-                                       progress=False), refs)
+        seeds = reference_seeds(dataset, split, episodes)  # the reference returns' own episodes
+        zero_shot = summarize(evaluate(policy, task, split, 0, seed, specs=specs, name="DT 0-shot",
+                                       progress=False, env_seeds=seeds), refs)
         t0 = time.perf_counter() - start
         start = time.perf_counter()
-        k_shot = summarize(evaluate(kshot_factory(policy, dataset, split, k, steps, seed), task, split, episodes,
-                                    seed, specs=specs, name=f"DT {k}-shot", progress=False), refs)
+        k_shot = summarize(evaluate(kshot_factory(policy, dataset, split, k, steps, seed), task, split, 0, seed,
+                                    specs=specs, name=f"DT {k}-shot", progress=False, env_seeds=seeds), refs)
         tk = time.perf_counter() - start
         out[split] = {"zero_shot": zero_shot, "k_shot": k_shot, "seconds": {"zero_shot": t0, "k_shot": tk},
                       "references": {key: float(np.mean([r[key] for r in refs])) for key in
@@ -61,9 +62,10 @@ def main() -> None:
     parser.add_argument("tasks", nargs="+")
     parser.add_argument("--policy", default=None, help="policy to evaluate (default: the zoo entry of the task)")
     parser.add_argument("--dataset", default="datasets")
-    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--episodes", type=int, default=None,
+                        help="reference episodes per task to run (default: all, on their simulator seeds)")
     parser.add_argument("--kshot", type=int, default=10)
-    parser.add_argument("--kshot-steps", type=int, default=100)
+    parser.add_argument("--kshot-steps", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="results")
     args = parser.parse_args()
