@@ -38,3 +38,22 @@ def test_scores(tmp_path):
     with pytest.raises(ValueError, match="one expert and one medium return per task"):
         result.normalized_scores([1.0], [0.0])
     assert '"mean_returns"' in result.save(tmp_path / "r.json").read_text()
+
+
+def test_reference_seeds_reproduce_the_datasets_reference_returns():
+    from pathlib import Path
+
+    from dtpolicy.data.offline import OfflineDataset
+    from dtpolicy.evaluation import named_controller, reference_seeds, summarize
+
+    root = Path(__file__).resolve().parents[1] / "datasets"
+    dataset = OfflineDataset(root, "he1")
+    specs = dataset.specs("test_out")[:2]
+    refs = dataset.reference_returns("test_out")[:2]
+    seeds = reference_seeds(dataset, "test_out")
+    for name in ("expert", "zero"):
+        result = evaluate(named_controller(name, dataset, "test_out"), "he1", "test_out", 0, specs=specs,
+                          env_seeds=seeds, progress=False)
+        np.testing.assert_allclose(result.mean_returns(), [r[name] for r in refs], rtol=1e-6)
+    summary = summarize(result, refs)
+    np.testing.assert_allclose(summary["ceiling_fraction"], [0.0, 0.0], atol=1e-9)
