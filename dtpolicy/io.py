@@ -32,6 +32,7 @@ def atomic_directory(target: str | Path) -> Iterator[Path]:
     scratch = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
     try:
         yield scratch
+        _default_permissions(scratch)
         old = None
         if target.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
@@ -42,6 +43,14 @@ def atomic_directory(target: str | Path) -> Iterator[Path]:
     finally:
         if scratch.exists():
             shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _default_permissions(folder: Path) -> None:
+    """Give a scratch folder (``mkdtemp`` makes it private) and its files the permissions of a plain write."""
+    umask = os.umask(0)
+    os.umask(umask)
+    for path in [folder, *folder.rglob("*")]:
+        path.chmod((0o777 if path.is_dir() else 0o666) & ~umask)
 
 
 def atomic_save_file(tensors: dict[str, torch.Tensor], path: str | Path,

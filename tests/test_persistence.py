@@ -206,3 +206,16 @@ def test_pretrained_backbone_defaults_to_lora_and_checks_positions(tiny_gpt2):
     with pytest.raises(OSError, match="could not load the pretrained GPT-2 backbone"):
         DTPolicy(DTConfig(obs_dim=3, act_dim=2, backbone=str(tiny_gpt2) + "-missing"))
 
+
+
+def test_saved_files_get_ordinary_permissions(tmp_path):
+    import os
+    import stat
+
+    umask = os.umask(0o022)
+    try:
+        folder = trained().save_pretrained(tmp_path / "m")
+    finally:
+        os.umask(umask)
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o755
+    assert {stat.S_IMODE(p.stat().st_mode) for p in folder.iterdir()} == {0o644}
