@@ -15,7 +15,8 @@ def test_list_and_info(tmp_path, monkeypatch, capsys):
     assert main(["info", "toy"]) == 0
     assert '"obs_dim": 3' in capsys.readouterr().out
     assert main(["info", "nope"]) == 2
-    assert "available zoo names: ['toy']" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "available zoo names: [" in err and "'toy'" in err
 
 
 def test_console_script_runs():

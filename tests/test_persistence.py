@@ -97,7 +97,7 @@ def test_zoo_names_and_unknown_names(zoo, tmp_path):
     assert "toy" in available_models()
     policy = DTPolicy.from_pretrained("toy")
     assert policy.source.kind == "zoo" and policy.source.name == "toy"
-    with pytest.raises(UnknownModelError, match=r"available zoo names: \['toy'\]"):
+    with pytest.raises(UnknownModelError, match=r"available zoo names: \[.*'toy'.*\]"):
         DTPolicy.from_pretrained("he9")
     (tmp_path / "empty").mkdir()
     with pytest.raises(UnknownModelError, match="no config.json"):
@@ -219,3 +219,14 @@ def test_saved_files_get_ordinary_permissions(tmp_path):
         os.umask(umask)
     assert stat.S_IMODE(folder.stat().st_mode) == 0o755
     assert {stat.S_IMODE(p.stat().st_mode) for p in folder.iterdir()} == {0o644}
+
+
+def test_bundled_zoo_entries_load_offline():
+    names = [n for n in available_models() if n in ("he1", "ac4", "cm3", "cdr", "burgers")]
+    assert names, "the bundled zoo is empty"
+    for name in names:
+        policy = DTPolicy.from_pretrained(name)
+        assert policy.source.kind == "zoo" and policy.config.task == name
+        policy.reset()
+        action = policy.act(np.zeros(policy.config.obs_dim))
+        assert action.shape == (policy.config.act_dim,) and np.all(np.isfinite(action))
