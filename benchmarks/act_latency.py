@@ -34,9 +34,10 @@ OBS_DIM, ACT_DIM, K = 10, 5, 20
 class HFReferenceLoop:
     """The transformers DecisionTransformerModel inference loop, batched over envs."""
 
-    def __init__(self, n_layer: int, n_head: int, n_embd: int, n_envs: int) -> None:
+    def __init__(self, n_layer: int, n_head: int, n_embd: int, n_envs: int, activation: str = "relu") -> None:
         config = DecisionTransformerConfig(state_dim=OBS_DIM, act_dim=ACT_DIM, hidden_size=n_embd, n_layer=n_layer,
-                                           n_head=n_head, n_inner=4 * n_embd, max_length=K, max_ep_len=4096)
+                                           n_head=n_head, n_inner=4 * n_embd, max_length=K, max_ep_len=4096,
+                                           activation_function=activation)
         self.model = DecisionTransformerModel(config).eval()
         self.n_envs = n_envs
 
@@ -98,7 +99,9 @@ def main() -> None:
     args = parser.parse_args()
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; obs_dim={OBS_DIM} act_dim={ACT_DIM} K={K}")
-    print(f"{'size':18} {'envs':>4} {'dtpolicy median/p90 ms':>24} {'HF loop median/p90 ms':>23} {'speedup':>8}")
+    print("HF loop: DecisionTransformerModel with its default ReLU MLPs, and with GPT-2's gelu_new (as dtpolicy)")
+    print(f"{'size':18} {'envs':>4} {'dtpolicy median/p90 ms':>24} {'HF relu median/p90':>20} {'speedup':>8} "
+          f"{'HF gelu median/p90':>20} {'speedup':>8}")
     for name, size in SIZES.items():
         if args.quick and name != "compact 3x128":
             continue
@@ -108,15 +111,16 @@ def main() -> None:
             warmup = 2 if big else 20
             ours = DTPolicy(DTConfig(obs_dim=OBS_DIM, act_dim=ACT_DIM, context_length=K, use_timestep=True,
                                      max_timestep=4096, dropout=0.1, **size))
-            ref = HFReferenceLoop(**size, n_envs=n_envs)
-            # interleave the two so machine noise hits both alike
+            refs = [HFReferenceLoop(**size, n_envs=n_envs, activation=a) for a in ("relu", "gelu_new")]
             t_ours = time_loop(ours, n_envs, steps, warmup, batched=n_envs > 1)
-            t_ref = time_loop(ref, n_envs, steps, warmup, batched=True)
-            m_ours, m_ref = np.median(t_ours) * 1e3, np.median(t_ref) * 1e3
-            p_ours, p_ref = np.percentile(t_ours, 90) * 1e3, np.percentile(t_ref, 90) * 1e3
-            print(f"{name:18} {n_envs:>4} {m_ours:>12.2f} / {p_ours:<9.2f} {m_ref:>11.2f} / {p_ref:<9.2f} "
-                  f"{m_ref / m_ours:>7.2f}x")
-
+            cells = []
+            m_ours = np.median(t_ours) * 1e3
+            for ref in refs:
+                t_ref = time_loop(ref, n_envs, steps, warmup, batched=True)
+                m_ref, p_ref = np.median(t_ref) * 1e3, np.percentile(t_ref, 90) * 1e3
+                cells.append(f"{m_ref:>10.2f} / {p_ref:<8.2f} {m_ref / m_ours:>7.2f}x")
+            print(f"{name:18} {n_envs:>4} {m_ours:>12.2f} / {np.percentile(t_ours, 90) * 1e3:<9.2f} " + " ".join(cells),
+                  flush=True)
 
 if __name__ == "__main__":
     main()

@@ -5,8 +5,8 @@ machinery (mask construction, output bookkeeping, dispatch). In eval mode the
 same computation is a short loop over the model's own submodules (layer norms,
 ``c_attn``/``c_proj`` projections, MLPs, including any peft LoRA wrappers on
 them), which this module runs with one fused ``scaled_dot_product_attention``
-per layer. It gives the same hidden states as ``GPT2Model`` (tested to be
-equal) and is used only at inference; training always uses ``GPT2Model``.
+per layer. It gives the same hidden states as ``GPT2Model`` (tested to agree
+within float32 rounding) and is used only at inference; training always uses ``GPT2Model``.
 This is also where an incremental key/value cache would go.
 """
 
@@ -15,6 +15,15 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 from transformers import GPT2Model
+from transformers.activations import NewGELUActivation
+
+
+def _mlp(mlp: torch.nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """GPT-2's MLP; its tanh-approximated GELU ("gelu_new") runs as PyTorch's fused kernel (same formula,
+    within float32 rounding), which saves most of the elementwise work of a batched step."""
+    h = mlp.c_fc(x)
+    h = F.gelu(h, approximate="tanh") if isinstance(mlp.act, NewGELUActivation) else mlp.act(h)
+    return mlp.c_proj(h)
 
 
 def supports_fast_forward(backbone: GPT2Model) -> bool:
@@ -43,5 +52,5 @@ def fast_forward(backbone: GPT2Model, inputs_embeds: torch.Tensor, position_ids:
         q, k, v = (t.view(batch, length, n_head, width // n_head).transpose(1, 2) for t in (q, k, v))
         attended = F.scaled_dot_product_attention(q, k, v, attn_mask=allowed)
         h = h + block.attn.c_proj(attended.transpose(1, 2).reshape(batch, length, width))
-        h = h + block.mlp(block.ln_2(h))
+        h = h + _mlp(block.mlp, block.ln_2(h))
     return backbone.ln_f(h)
