@@ -278,6 +278,7 @@ def summarize(result: EvaluationResult, references: list[dict[str, Any]]) -> dic
 
 def _command(args: Any) -> int:
     from .data.offline import OfflineDataset
+    from .envs import make as make_env
 
     dataset = OfflineDataset(args.dataset, args.task)
     controller = named_controller(args.policy, dataset, args.split)
@@ -295,6 +296,18 @@ def _command(args: Any) -> int:
     if "ceiling_fraction_mean" in summary:
         line += f", {summary['ceiling_fraction_mean']:.1%} of the way from zero control to the ceiling"
     print(line)
+    if args.plot:
+        from .plots import plot_trajectories
+
+        spec = dataset.specs(args.split)[args.plot_task]
+        seeds = episode_seeds(spec, 8, args.seed)
+        runs = {}
+        for label, ctrl in ((summary["controller"], controller), ("expert", named_controller("expert", dataset,
+                                                                                              args.split)),
+                            ("zero", named_controller("zero"))):
+            ctrl = ctrl(spec, make_env(spec.task, params=spec)) if callable(ctrl) and not hasattr(ctrl, "act") else ctrl
+            runs[label] = run_episodes(ctrl, spec, seeds, record=True)[2]
+        print(f"wrote {plot_trajectories(runs, args.plot, title=f'{args.task} {spec.name}')}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps({"summary": summary, "result": result.to_dict()}, indent=2))
@@ -314,4 +327,6 @@ def register(subparsers: Any) -> None:
     p.add_argument("--kshot", type=int, default=0, help="fine-tune on this many demonstrations per task first")
     p.add_argument("--kshot-steps", type=int, default=200)
     p.add_argument("--json", default=None, help="write the results here")
+    p.add_argument("--plot", default=None, help="save trajectory plots (policy vs expert vs zero) to this image")
+    p.add_argument("--plot-task", type=int, default=0, help="which task of the split to plot")
     p.set_defaults(func=_command)

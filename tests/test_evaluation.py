@@ -57,3 +57,15 @@ def test_reference_seeds_reproduce_the_datasets_reference_returns():
         np.testing.assert_allclose(result.mean_returns(), [r[name] for r in refs], rtol=1e-6)
     summary = summarize(result, refs)
     np.testing.assert_allclose(summary["ceiling_fraction"], [0.0, 0.0], atol=1e-9)
+
+
+def test_trajectory_plot(tmp_path):
+    from _toy import random_trajectories
+
+    from dtpolicy.plots import plot_trajectories
+
+    path = plot_trajectories({"a": random_trajectories(3, 12), "b": random_trajectories(2, 10, seed=1)},
+                             tmp_path / "fig.png", title="t")
+    assert path.stat().st_size > 10_000 and path.read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(ValueError, match="at least one controller"):
+        plot_trajectories({}, tmp_path / "x.png")
