@@ -8,10 +8,10 @@ import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import torch
-from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+if TYPE_CHECKING:  # torch is imported by the functions that need it, so atomic_directory stays light
+    import torch
 
 
 class WeightsError(OSError):
@@ -56,6 +56,8 @@ def _default_permissions(folder: Path) -> None:
 def atomic_save_file(tensors: dict[str, torch.Tensor], path: str | Path,
                      metadata: dict[str, str] | None = None) -> None:
     """``safetensors.torch.save_file`` through a temporary file and a rename."""
+    from safetensors.torch import save_file
+
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     save_file({k: v.detach().contiguous() for k, v in tensors.items()}, str(tmp), metadata=metadata)
@@ -64,6 +66,9 @@ def atomic_save_file(tensors: dict[str, torch.Tensor], path: str | Path,
 
 def load_weights(path: str | Path) -> dict[str, torch.Tensor]:
     """Load a safetensors file, with an error that names the file when it is missing or corrupt."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
     path = Path(path)
     if not path.is_file():
         raise WeightsError(f"weight file {path} is missing")

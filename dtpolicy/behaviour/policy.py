@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from ..io import atomic_directory
 
 FORMAT = "dtpolicy-behaviour-v1"
 CONFIG_NAME = "config.json"
@@ -38,22 +39,10 @@ def write_folder_atomically(folder: str | os.PathLike, files: dict[str, bytes]) 
 
     The files go to a sibling temporary folder that is renamed into place; an existing ``folder`` is replaced.
     """
-    folder = Path(folder)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = folder.with_name(f".{folder.name}.tmp-{os.getpid()}")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
-    for name, data in files.items():
-        (tmp / name).write_bytes(data)
-    if folder.exists():
-        old = folder.with_name(f".{folder.name}.old-{os.getpid()}")
-        os.replace(folder, old)
-        os.replace(tmp, folder)
-        shutil.rmtree(old)
-    else:
-        os.replace(tmp, folder)
-    return folder
+    with atomic_directory(folder) as tmp:
+        for name, data in files.items():
+            (tmp / name).write_bytes(data)
+    return Path(folder)
 
 
 class BehaviourPolicy:
