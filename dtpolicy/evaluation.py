@@ -24,6 +24,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from .envs.tasks import TaskSpec, task_family
+from .rollout import run_episode
 from .trajectory import Trajectory
 
 _SPLIT_IDS = {"train": 0, "test_in": 1, "test_out": 2, "nominal": 3, "custom": 4}
@@ -95,29 +96,19 @@ def run_episodes(controller: Any, spec: TaskSpec, seeds: Sequence[int], batched:
     """Run one episode per seed of task ``spec``; returns (returns, diverged flags, trajectories if ``record``)."""
     from .envs import make
 
-    envs = [make(spec.task, params=spec) for _ in seeds]
-    first = [env.reset(seed=int(s))[0] for env, s in zip(envs, seeds, strict=True)]
     if batched is None:
         batched = bool(getattr(controller, "supports_batch", False))
     if batched:
+        envs = [make(spec.task, params=spec) for _ in seeds]
+        first = [env.reset(seed=int(s))[0] for env, s in zip(envs, seeds, strict=True)]
         return _run_batched(controller, envs, np.stack(first), record)
-    returns, diverged, trajectories = [], [], []
-    for env, obs in zip(envs, first, strict=True):
-        controller.reset()
-        reward, total, rows = None, 0.0, []
-        while True:
-            action = controller.act(obs, reward)
-            rows.append((obs, action))
-            obs, reward, terminated, truncated, info = env.step(action)
-            total += reward
-            rows[-1] += (reward,)
-            if terminated or truncated:
-                break
-        returns.append(total)
-        diverged.append(bool(info.get("diverged", False)))
-        if record:
-            trajectories.append(_trajectory(rows, spec))
-    return np.array(returns), np.array(diverged), trajectories
+    env = make(spec.task, params=spec)
+    trajectories = [run_episode(env, controller, int(s)) for s in seeds]
+    for traj in trajectories:
+        traj.metadata["task"] = spec.to_dict()
+    returns = np.array([t.episode_return for t in trajectories])
+    diverged = np.array([t.metadata["diverged"] for t in trajectories])
+    return returns, diverged, trajectories if record else []
 
 
 def _run_batched(controller: Any, envs: list, first_obs: np.ndarray, record: bool):
@@ -177,6 +168,15 @@ def reference_seeds(dataset: Any, split: str, n_episodes: int | None = None) -> 
     return seeds
 
 
+def controller_for(make_controller: ControllerFactory | Any, spec: TaskSpec) -> Any:
+    """The controller for one task: ``make_controller`` itself, or what the factory builds for ``spec``."""
+    if hasattr(make_controller, "act"):
+        return make_controller
+    from .envs import make
+
+    return make_controller(spec, make(spec.task, params=spec))
+
+
 def evaluate(make_controller: ControllerFactory | Any, task: str, split: str = "test_in", n_episodes: int = 10,
              seed: int = 0, specs: Sequence[TaskSpec] | None = None, name: str | None = None,
              progress: bool = True, batched: bool | None = None,
@@ -199,13 +199,11 @@ def evaluate(make_controller: ControllerFactory | Any, task: str, split: str = "
             that a policy is scored on the same episodes as the dataset's reference returns); needs a
             controller that acts on batches.
     """
-    from .envs import make
 
     specs = list(specs) if specs is not None else task_family(task, split)
-    factory = make_controller if callable(make_controller) and not hasattr(make_controller, "act") else None
     result = EvaluationResult(task, split, name or type(make_controller).__name__, n_episodes)
     for spec in tqdm(specs, desc=f"{task}/{split}", disable=not progress, unit="task"):
-        controller = factory(spec, make(spec.task, params=spec)) if factory else make_controller
+        controller = controller_for(make_controller, spec)
         if env_seeds is not None:
             returns, diverged = run_seeded_episodes(controller, spec, env_seeds(spec))
         else:
@@ -278,7 +276,6 @@ def summarize(result: EvaluationResult, references: list[dict[str, Any]]) -> dic
 
 def _command(args: Any) -> int:
     from .data.offline import OfflineDataset
-    from .envs import make as make_env
 
     dataset = OfflineDataset(args.dataset, args.task)
     controller = named_controller(args.policy, dataset, args.split)
@@ -305,8 +302,7 @@ def _command(args: Any) -> int:
         for label, ctrl in ((summary["controller"], controller), ("expert", named_controller("expert", dataset,
                                                                                               args.split)),
                             ("zero", named_controller("zero"))):
-            ctrl = ctrl(spec, make_env(spec.task, params=spec)) if callable(ctrl) and not hasattr(ctrl, "act") else ctrl
-            runs[label] = run_episodes(ctrl, spec, seeds, record=True)[2]
+            runs[label] = run_episodes(controller_for(ctrl, spec), spec, seeds, record=True)[2]
         print(f"wrote {plot_trajectories(runs, args.plot, title=f'{args.task} {spec.name}')}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)

@@ -32,26 +32,29 @@ class FunctionController:
         return np.asarray(self.fn(obs), dtype=np.float64)
 
 
+def run_episode(env: gym.Env, controller: Controller, seed: int | None = None,
+                reset_kwargs: dict[str, Any] | None = None) -> Trajectory:
+    """One episode from ``env.reset(seed=seed)``; its metadata holds the seed and whether it diverged."""
+    obs, _ = env.reset(seed=seed)
+    controller.reset(**(reset_kwargs or {}))
+    observations, actions, rewards = [], [], []
+    reward, info = None, {}
+    while True:
+        action = controller.act(obs, reward)
+        observations.append(obs)
+        actions.append(action)
+        obs, reward, terminated, truncated, info = env.step(action)
+        rewards.append(reward)
+        if terminated or truncated:
+            break
+    return Trajectory(np.array(observations), np.array(actions), np.array(rewards),
+                      metadata={"seed": seed, "diverged": bool(info.get("diverged", False))})
+
+
 def rollout(env: gym.Env, controller: Controller, n_episodes: int, seed: int = 0,
             reset_kwargs: dict[str, Any] | None = None) -> list[Trajectory]:
     """Run ``n_episodes`` episodes (seeds ``seed, seed+1, ...``) and return them as trajectories."""
-    trajectories = []
-    for episode in range(n_episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        controller.reset(**(reset_kwargs or {}))
-        observations, actions, rewards = [], [], []
-        reward = None
-        while True:
-            action = controller.act(obs, reward)
-            observations.append(obs)
-            actions.append(action)
-            obs, reward, terminated, truncated, _ = env.step(action)
-            rewards.append(reward)
-            if terminated or truncated:
-                break
-        trajectories.append(Trajectory(np.array(observations), np.array(actions), np.array(rewards),
-                                       metadata={"seed": seed + episode}))
-    return trajectories
+    return [run_episode(env, controller, seed + episode, reset_kwargs) for episode in range(n_episodes)]
 
 
 def mean_return(trajectories: list[Trajectory]) -> float:
