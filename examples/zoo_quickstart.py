@@ -16,6 +16,7 @@ import numpy as np
 import dtpolicy.envs  # noqa: F401  (registers the dtpolicy/<task>-v0 ids)
 from dtpolicy import DTPolicy
 from dtpolicy.envs import task_family
+from dtpolicy.references import ZeroController
 
 
 def run(env: gym.Env, controller, seeds: list[int]) -> float:
@@ -35,19 +36,6 @@ def run(env: gym.Env, controller, seeds: list[int]) -> float:
     return float(np.mean(returns))
 
 
-class Zero:
-    """Zero control, for comparison."""
-
-    def __init__(self, n_action: int) -> None:
-        self.n_action = n_action
-
-    def reset(self) -> None:
-        pass
-
-    def act(self, obs, reward=None) -> np.ndarray:
-        return np.zeros(self.n_action)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("task", nargs="?", default="he1", choices=["he1", "ac4", "cm3", "cdr", "burgers"])
@@ -61,7 +49,7 @@ def main() -> None:
     spec = task_family(args.task, args.split)[args.index]
     env = gym.make(f"dtpolicy/{args.task}-v0", params=spec)
     seeds = list(range(1000, 1000 + args.episodes))
-    dt, zero = run(env, policy, seeds), run(env, Zero(env.action_space.shape[0]), seeds)
+    dt, zero = run(env, policy, seeds), run(env, ZeroController(env.action_space.shape[0]), seeds)
     print(f"{spec.name}: mean return over {args.episodes} episodes: DT {dt:.4g} | zero control {zero:.4g}")
 
 
