@@ -61,8 +61,10 @@ def zoo_entries() -> dict[str, Path]:
 
 
 def available_models() -> list[str]:
-    """Names accepted by ``DTPolicy.from_pretrained`` from the zoo."""
-    return sorted(zoo_entries())
+    """Names accepted by ``DTPolicy.from_pretrained`` from the zoo (shared backbones are not listed)."""
+    from .multitask import is_backbone_folder
+
+    return sorted(name for name, folder in zoo_entries().items() if not is_backbone_folder(folder))
 
 
 def resolve(name_or_path: str | os.PathLike, revision: str | None = None, cache_dir: str | None = None,

@@ -33,6 +33,7 @@ from .lora import (
 )
 from .model import DecisionTransformer, build_backbone, compact_backbone_config
 from .modelcard import build_model_card
+from .multitask import is_backbone_folder, load_backbone_weights
 from .statistics import best_return
 from .trajectory import Trajectory
 
@@ -281,6 +282,9 @@ class DTPolicy:
 
     @classmethod
     def _load_folder(cls, folder: Path, device: str | torch.device, hub_kwargs: dict[str, Any]) -> DTPolicy:
+        if is_backbone_folder(folder):
+            raise ValueError(f"{folder} holds a shared backbone, not a policy; load one of the task policies "
+                             "built on it (their config.json names it as base_policy)")
         config = DTConfig.load(folder)
         backbone = cls._load_backbone(config, folder, hub_kwargs)
         if config.lora is not None:
@@ -305,12 +309,15 @@ class DTPolicy:
         weights = folder / BACKBONE_WEIGHTS_NAME
         if not weights.is_file() and config.lora is not None and config.base_policy:
             base = resolve(config.base_policy, config.base_revision, **hub_kwargs)
-            base_config = DTConfig.load(base.folder)
             shape = lambda c: (c.n_layer, c.n_head, c.n_embd, c.context_length)  # noqa: E731
-            if base_config.lora is not None or shape(base_config) != shape(config):
-                raise WeightsError(f"base policy {config.base_policy!r} does not fit this adapter: it needs a "
-                                   f"full compact policy with (n_layer, n_head, n_embd, K) = {shape(config)}")
-            weights = base.folder / BACKBONE_WEIGHTS_NAME
+            if is_backbone_folder(base.folder):  # a backbone shared by several task families
+                weights = load_backbone_weights(base.folder, shape(config))
+            else:
+                base_config = DTConfig.load(base.folder)
+                if base_config.lora is not None or shape(base_config) != shape(config):
+                    raise WeightsError(f"base policy {config.base_policy!r} does not fit this adapter: it needs a "
+                                       f"full compact policy with (n_layer, n_head, n_embd, K) = {shape(config)}")
+                weights = base.folder / BACKBONE_WEIGHTS_NAME
         load_into(backbone, load_weights(weights), weights)
         return backbone
 

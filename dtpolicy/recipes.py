@@ -13,6 +13,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .config import LoraSettings
+
 RECIPE_NAME = "recipe.json"
 
 
@@ -83,8 +85,7 @@ def train_recipe(recipe: Recipe, out: str | Path | None = None, checkpoint_dir: 
         train["steps"] = steps
     if checkpoint_dir is not None:
         train["checkpoint_dir"] = str(checkpoint_dir)
-    bound = data.metadata["settings"].get("action_bound") if recipe.action_bounds else None
-    bounds = (None, None) if bound is None else ([-b for b in bound], list(bound))
+    bounds = _bounds(data, recipe.action_bounds)
     start = time.perf_counter()
     Trainer(policy, trajectories, TrainConfig(progress=progress, **train), action_low=bounds[0],
             action_high=bounds[1]).train()
@@ -95,15 +96,137 @@ def train_recipe(recipe: Recipe, out: str | Path | None = None, checkpoint_dir: 
     return policy, seconds
 
 
+@dataclass
+class SharedRecipe:
+    """How a backbone shared by several task families, and one LoRA adapter per task, are trained.
+
+    Stage 1 trains the backbone jointly with per-task embeddings and heads on
+    every task's data; stage 2 freezes it and trains, per task, a LoRA adapter
+    with that task's embeddings and head on the same data.
+
+    Args:
+        name: zoo name of the backbone; adapters name it as their ``base_policy``.
+        tasks: the task families.
+        dataset, split, behaviour, action_bounds: as in :class:`Recipe`.
+        backbone: :class:`~dtpolicy.multitask.BackboneConfig` fields (``tasks`` is filled in).
+        model: per-task :class:`~dtpolicy.DTConfig` fields (timestep embedding, MLP width).
+        train: :class:`~dtpolicy.TrainConfig` fields of stage 1 (``batch_size`` is per task).
+        adapter: stage 2 settings: :class:`~dtpolicy.TrainConfig` fields plus ``lora``
+            (:class:`~dtpolicy.LoraSettings` fields).
+        entry: zoo name pattern of the adapters, e.g. ``"{task}-shared"``.
+    """
+
+    name: str
+    tasks: list[str]
+    dataset: str = "datasets"
+    split: str = "train"
+    behaviour: str = "expert"
+    backbone: dict[str, Any] = field(default_factory=dict)
+    model: dict[str, Any] = field(default_factory=dict)
+    train: dict[str, Any] = field(default_factory=dict)
+    adapter: dict[str, Any] = field(default_factory=dict)
+    entry: str = "{task}"
+    action_bounds: bool = True
+
+    def save(self, folder: str | Path) -> Path:
+        """Write ``recipe.json`` into ``folder``."""
+        return Recipe.save(self, folder)  # type: ignore[arg-type]
+
+
+def load_recipe(path: str | Path) -> Recipe | SharedRecipe:
+    """Read a recipe file (or ``recipe.json`` in a folder); a ``tasks`` list makes it a :class:`SharedRecipe`."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / RECIPE_NAME
+    if not path.is_file():
+        raise FileNotFoundError(f"no recipe at {path}")
+    data = json.loads(path.read_text())
+    cls = SharedRecipe if "tasks" in data else Recipe
+    unknown = set(data) - set(cls.__dataclass_fields__)
+    if unknown:
+        raise ValueError(f"{path}: unknown {cls.__name__} keys {sorted(unknown)}")
+    return cls(**data)
+
+
+def _bounds(data: Any, enabled: bool) -> tuple[list[float] | None, list[float] | None]:
+    bound = data.metadata["settings"].get("action_bound") if enabled else None
+    return (None, None) if bound is None else ([-b for b in bound], list(bound))
+
+
+def train_shared_recipe(recipe: SharedRecipe, out: str | Path, progress: bool = True,
+                        steps: int | None = None, adapter_steps: int | None = None) -> dict[str, float]:
+    """Train a :class:`SharedRecipe` into ``out``; resumable (checkpoints and finished folders are reused).
+
+    Writes ``out/<name>/`` (the backbone, with the recipe), ``out/<entry>/`` per
+    task (adapters over ``<name>``), and ``out/<name>-joint/<task>/`` (each task's
+    stage-1 policy before its adapter, a full policy, for comparison).
+    Returns the wall-clock seconds of each stage that ran.
+    """
+    from .data.offline import OfflineDataset
+    from .multitask import (
+        BackboneConfig,
+        MultiTaskTrainer,
+        adapter_policy,
+        save_backbone,
+        shared_policies,
+        train_adapter,
+    )
+    from .policy import DTPolicy
+    from .training import TrainConfig
+
+    out = Path(out)
+    backbone_config = BackboneConfig(tasks=list(recipe.tasks), **recipe.backbone)
+    data = {task: OfflineDataset(recipe.dataset, task) for task in recipe.tasks}
+    trajectories = {task: data[task].trajectories(recipe.split, recipe.behaviour) for task in recipe.tasks}
+    seconds: dict[str, float] = {}
+    joint = out / f"{recipe.name}-joint"
+    if not all((joint / task).is_dir() for task in recipe.tasks) or not (out / recipe.name).is_dir():
+        configs = {task: backbone_config.task_config(trajs[0].obs_dim, trajs[0].act_dim, task, **recipe.model)
+                   for task, trajs in trajectories.items()}
+        policies = shared_policies(backbone_config, configs)
+        train = {**recipe.train, **({"steps": steps} if steps is not None else {})}
+        train.setdefault("checkpoint_dir", str(out / f"{recipe.name}-checkpoint"))
+        start = time.perf_counter()
+        MultiTaskTrainer(policies, trajectories, TrainConfig(progress=progress, **train),
+                         {task: _bounds(data[task], recipe.action_bounds) for task in recipe.tasks}).train()
+        seconds["backbone"] = time.perf_counter() - start
+        for task, policy in policies.items():
+            policy.save_pretrained(joint / task)
+        save_backbone(policies, backbone_config, out / recipe.name)
+        recipe.save(out / recipe.name)
+    adapter = dict(recipe.adapter)
+    lora = LoraSettings(**adapter.pop("lora", {}))
+    if adapter_steps is not None:
+        adapter["steps"] = adapter_steps
+    for task in recipe.tasks:
+        target = out / recipe.entry.format(task=task)
+        if target.is_dir():
+            continue
+        policy = adapter_policy(DTPolicy.from_pretrained(joint / task), recipe.name, lora)
+        start = time.perf_counter()
+        train_adapter(policy, trajectories[task],
+                      TrainConfig(progress=progress, checkpoint_dir=str(out / f"{target.name}-checkpoint"),
+                                  **adapter))
+        seconds[task] = time.perf_counter() - start
+        policy.save_pretrained(target)
+    return seconds
+
+
 def _command(args: Any) -> int:
     from .hub import zoo_entries
 
     source = Path(args.recipe)
     if not source.exists() and args.recipe in zoo_entries():
         source = zoo_entries()[args.recipe]
-    recipe = Recipe.load(source)
+    recipe = load_recipe(source)
     if args.dataset:
         recipe.dataset = args.dataset
+    if isinstance(recipe, SharedRecipe):
+        out = args.out or "runs/zoo"
+        seconds = train_shared_recipe(recipe, out, steps=args.steps)
+        print(f"trained {recipe.name} ({', '.join(f'{k} {v:.0f} s' for k, v in seconds.items()) or 'up to date'})"
+              f" -> {out}")
+        return 0
     out = args.out or f"runs/{recipe.name}"
     policy, seconds = train_recipe(recipe, out, args.checkpoint_dir or f"{out}-checkpoint", steps=args.steps)
     print(f"trained {recipe.name} in {seconds:.0f} s -> {out}")

@@ -149,7 +149,7 @@ class Trainer:
             for step in bar:
                 for group in self.optimizer.param_groups:
                     group["lr"] = self._learning_rate(step)
-                loss = self.loss(self.sampler.sample(cfg.batch_size, rng))
+                loss = self._batch_loss(rng)
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(self.parameters, cfg.grad_clip)
@@ -165,47 +165,80 @@ class Trainer:
             result.step = cfg.steps
         finally:
             self.model.eval()
+        self._finished()
+        return result
+
+    def _batch_loss(self, rng: np.random.Generator) -> torch.Tensor:
+        return self.loss(self.sampler.sample(self.config.batch_size, rng))
+
+    def _finished(self) -> None:
         if not is_adapted(self.model.backbone):
             self.policy.source = None  # weights no longer those of the folder they came from
-        return result
 
     # ------------------------------------------------------------------ checkpoints
     def _save_checkpoint(self, step: int, rng: np.random.Generator) -> None:
-        folder = Path(self.config.checkpoint_dir)
-        folder.mkdir(parents=True, exist_ok=True)
-        tensors = {f"model.{k}": v for k, v in self.model.state_dict().items()}
-        opt = self.optimizer.state_dict()
-        for index, state in opt["state"].items():
-            for key, value in state.items():
-                tensors[f"optim.{index}.{key}"] = torch.as_tensor(value)
-        tensors["rng.torch"] = torch.get_rng_state()
-        atomic_save_file(tensors, folder / CHECKPOINT_WEIGHTS)
-        state = {
-            "step": step,
-            "param_groups": opt["param_groups"],
-            "numpy_rng": rng.bit_generator.state,
-            "train_config": asdict(self.config),
-            "policy_config": self.policy.config.to_dict(),
-        }
-        tmp = folder / f".{CHECKPOINT_STATE}.tmp"
-        tmp.write_text(json.dumps(state, indent=1))
-        os.replace(tmp, folder / CHECKPOINT_STATE)
+        save_checkpoint(self.config, self.model, self.optimizer, step, rng, self.policy.config.to_dict())
 
     def _load_checkpoint(self, rng: np.random.Generator) -> int:
-        folder = Path(self.config.checkpoint_dir)
-        state = json.loads((folder / CHECKPOINT_STATE).read_text())
-        if state["policy_config"] != self.policy.config.to_dict():
-            raise ValueError(f"the checkpoint in {folder} was made for a different policy configuration; "
-                             "use another checkpoint_dir or resume=False")
-        tensors = load_weights(folder / CHECKPOINT_WEIGHTS)
-        model_state = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
-        self.model.load_state_dict(model_state, strict=True)
-        optim_state: dict[int, dict[str, Any]] = {}
-        for key, value in tensors.items():
-            if key.startswith("optim."):
-                _, index, name = key.split(".", 2)
-                optim_state.setdefault(int(index), {})[name] = value
-        self.optimizer.load_state_dict({"state": optim_state, "param_groups": state["param_groups"]})
-        torch.set_rng_state(tensors["rng.torch"])
-        rng.bit_generator.state = state["numpy_rng"]
-        return int(state["step"])
+        return load_checkpoint(self.config, self.model, self.optimizer, rng, self.policy.config.to_dict())
+
+
+def save_checkpoint(config: TrainConfig, model: torch.nn.Module, optimizer: torch.optim.Optimizer, step: int,
+                    rng: np.random.Generator, policy_config: Any) -> None:
+    """Write model, optimiser and RNG state to ``config.checkpoint_dir`` (safetensors + JSON)."""
+    folder = Path(config.checkpoint_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    tensors = {f"model.{k}": v for k, v in _unique_state(model).items()}
+    opt = optimizer.state_dict()
+    for index, state in opt["state"].items():
+        for key, value in state.items():
+            tensors[f"optim.{index}.{key}"] = torch.as_tensor(value)
+    tensors["rng.torch"] = torch.get_rng_state()
+    atomic_save_file(tensors, folder / CHECKPOINT_WEIGHTS)
+    state = {
+        "step": step,
+        "param_groups": opt["param_groups"],
+        "numpy_rng": rng.bit_generator.state,
+        "train_config": asdict(config),
+        "policy_config": policy_config,
+    }
+    tmp = folder / f".{CHECKPOINT_STATE}.tmp"
+    tmp.write_text(json.dumps(state, indent=1))
+    os.replace(tmp, folder / CHECKPOINT_STATE)
+
+
+def load_checkpoint(config: TrainConfig, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
+                    rng: np.random.Generator, policy_config: Any) -> int:
+    """Restore what :func:`save_checkpoint` wrote; returns the step it was taken at."""
+    folder = Path(config.checkpoint_dir)
+    state = json.loads((folder / CHECKPOINT_STATE).read_text())
+    if state["policy_config"] != json.loads(json.dumps(policy_config)):
+        raise ValueError(f"the checkpoint in {folder} was made for a different policy configuration; "
+                         "use another checkpoint_dir or resume=False")
+    tensors = load_weights(folder / CHECKPOINT_WEIGHTS)
+    model_state = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
+    if set(model_state) != set(_unique_state(model)):
+        raise ValueError(f"the checkpoint in {folder} does not fit this model's weights")
+    model.load_state_dict(model_state, strict=False)  # keys left out are aliases of shared tensors
+    optim_state: dict[int, dict[str, Any]] = {}
+    for key, value in tensors.items():
+        if key.startswith("optim."):
+            _, index, name = key.split(".", 2)
+            optim_state.setdefault(int(index), {})[name] = value
+    optimizer.load_state_dict({"state": optim_state, "param_groups": state["param_groups"]})
+    torch.set_rng_state(tensors["rng.torch"])
+    rng.bit_generator.state = state["numpy_rng"]
+    return int(state["step"])
+
+
+def _unique_state(model: torch.nn.Module) -> dict[str, torch.Tensor]:
+    """``model.state_dict()`` with each shared tensor (e.g. a backbone used by several tasks) kept once."""
+    seen: set[tuple[int, tuple[int, ...]]] = set()
+    state = {}
+    for key, value in model.state_dict().items():
+        ident = (value.data_ptr(), tuple(value.shape))
+        if value.numel() and ident in seen:
+            continue
+        seen.add(ident)
+        state[key] = value
+    return state

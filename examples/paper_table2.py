@@ -46,7 +46,8 @@ def run(task: str, policy_name: str, dataset_root: str, episodes: int, k: int, s
         t0 = time.perf_counter() - start
         start = time.perf_counter()
         k_shot = summarize(evaluate(kshot_factory(policy, dataset, split, k, steps, seed), task, split, 0, seed,
-                                    specs=specs, name=f"DT {k}-shot", progress=False, env_seeds=seeds), refs)
+                                    specs=specs, name=f"DT {k}-shot", progress=False, env_seeds=seeds),
+                           refs) if k else zero_shot
         tk = time.perf_counter() - start
         out[split] = {"zero_shot": zero_shot, "k_shot": k_shot, "seconds": {"zero_shot": t0, "k_shot": tk},
                       "references": {key: float(np.mean([r[key] for r in refs])) for key in
@@ -60,17 +61,19 @@ def run(task: str, policy_name: str, dataset_root: str, episodes: int, k: int, s
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("tasks", nargs="+")
-    parser.add_argument("--policy", default=None, help="policy to evaluate (default: the zoo entry of the task)")
+    parser.add_argument("--policy", default=None,
+                        help="policy to evaluate, '{task}' is replaced by the task (default: the task's zoo entry)")
     parser.add_argument("--dataset", default="datasets")
     parser.add_argument("--episodes", type=int, default=None,
                         help="reference episodes per task to run (default: all, on their simulator seeds)")
-    parser.add_argument("--kshot", type=int, default=10)
+    parser.add_argument("--kshot", type=int, default=10, help="demonstrations for k-shot (0: zero-shot only)")
     parser.add_argument("--kshot-steps", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="results")
     args = parser.parse_args()
     for task in args.tasks:
-        result = run(task, args.policy or task, args.dataset, args.episodes, args.kshot, args.kshot_steps, args.seed)
+        policy = (args.policy or "{task}").format(task=task)
+        result = run(task, policy, args.dataset, args.episodes, args.kshot, args.kshot_steps, args.seed)
         path = Path(args.out) / f"table2-{task}.json"
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(result, indent=2))
