@@ -27,7 +27,7 @@ class Recipe:
         task: task family (``he1``, ``ac4``, ``cm3``, ``cdr``, ``burgers``).
         dataset: dataset root folder (holding ``<task>/``).
         split: which tasks' data to train on.
-        behaviour: which behaviour policy's episodes (``expert`` or ``medium``).
+        behaviour: which behaviour's episodes (``expert``, ``medium``, ``lqg``, or several joined by ``+``).
         model: :class:`~dtpolicy.DTConfig` fields (``obs_dim``/``act_dim`` come from the data).
         train: :class:`~dtpolicy.TrainConfig` fields.
         action_bounds: clip actions to the behaviour policy's action bounds.
@@ -64,6 +64,23 @@ class Recipe:
         return path
 
 
+def recipe_trajectories(data: Any, root: str, task: str, split: str, behaviour: str) -> list:
+    """The training episodes a recipe names: ``expert``, ``medium``, ``lqg`` (model-based demonstrations,
+    :mod:`dtpolicy.data.model_based`) or several joined by ``+`` (e.g. ``expert+lqg``)."""
+    from .data.model_based import BEHAVIOUR as MODEL_BASED
+    from .data.model_based import model_based_trajectories
+
+    out: list = []
+    for name in behaviour.split("+"):
+        if name == MODEL_BASED:
+            if split != "train":
+                raise ValueError(f"model-based demonstrations exist for the train split only, not {split!r}")
+            out.extend(model_based_trajectories(root, task))
+        else:
+            out.extend(data.trajectories(split, name))
+    return out
+
+
 def train_recipe(recipe: Recipe, out: str | Path | None = None, checkpoint_dir: str | Path | None = None,
                  progress: bool = True, steps: int | None = None):
     """Train the policy a recipe describes; saves it to ``out`` (with the recipe) if given.
@@ -76,7 +93,7 @@ def train_recipe(recipe: Recipe, out: str | Path | None = None, checkpoint_dir: 
     from .training import TrainConfig, Trainer
 
     data = OfflineDataset(recipe.dataset, recipe.task)
-    trajectories = data.trajectories(recipe.split, recipe.behaviour)
+    trajectories = recipe_trajectories(data, recipe.dataset, recipe.task, recipe.split, recipe.behaviour)
     config = DTConfig(obs_dim=trajectories[0].obs_dim, act_dim=trajectories[0].act_dim, task=recipe.task,
                       **recipe.model)
     policy = DTPolicy(config)
@@ -177,7 +194,8 @@ def train_shared_recipe(recipe: SharedRecipe, out: str | Path, progress: bool = 
     out = Path(out)
     backbone_config = BackboneConfig(tasks=list(recipe.tasks), **recipe.backbone)
     data = {task: OfflineDataset(recipe.dataset, task) for task in recipe.tasks}
-    trajectories = {task: data[task].trajectories(recipe.split, recipe.behaviour) for task in recipe.tasks}
+    trajectories = {task: recipe_trajectories(data[task], recipe.dataset, task, recipe.split, recipe.behaviour)
+                    for task in recipe.tasks}
     seconds: dict[str, float] = {}
     joint = out / f"{recipe.name}-joint"
     if not all((joint / task).is_dir() for task in recipe.tasks) or not (out / recipe.name).is_dir():
