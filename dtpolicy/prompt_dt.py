@@ -507,13 +507,22 @@ class PromptDTController:
 
 
 def prompt_dt_factory(model: DecisionTransformer, settings: PromptSettings, dataset: Any, split: str,
-                      k: int = 10, seed: int = 0, target_return: float | None = None):
+                      k: int = 10, seed: int = 0, target_return: float | None = None, prompt_task_shift: int = 0):
     """``f(spec, env)`` building a :class:`PromptDTController` on each test task, prompted from its first
-    ``k`` demonstrations (no gradient step); prompt draws are seeded by ``seed`` and the task index."""
+    ``k`` demonstrations (no gradient step); prompt draws are seeded by ``seed`` and the task index.
+
+    ``prompt_task_shift`` (an ablation): draw the prompts from the demonstrations of task
+    ``(index + shift) mod n`` of the split instead, a wrong task; the default target return stays the best
+    return of the task's own demonstrations.
+    """
+    n_tasks = len(dataset.specs(split))
 
     def make(spec: Any, env: Any) -> PromptDTController:
-        demos = dataset.demonstrations(split, spec.index, k)
-        return PromptDTController(model, settings, demos, target_return=target_return,
+        own = dataset.demonstrations(split, spec.index, k)
+        source = (int(spec.index) + prompt_task_shift) % n_tasks
+        demos = own if source == spec.index else dataset.demonstrations(split, source, k)
+        target = best_return(own) if target_return is None else target_return
+        return PromptDTController(model, settings, demos, target_return=target,
                                   seed=int(np.random.SeedSequence([seed, int(spec.index)]).generate_state(1)[0]))
 
     return make

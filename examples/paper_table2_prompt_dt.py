@@ -83,13 +83,17 @@ def run(task: str, args: argparse.Namespace, settings: PromptSettings) -> dict:
     dataset = OfflineDataset(args.dataset, task)
     model, info = train_or_load(task, dataset, settings, args.steps, Path(args.runs), args.seed)
     out: dict = {"task": task, "method": "Prompt-DT", "model": str(Path(args.runs) / task),
+                 "prompt_task_shift": args.wrong_prompt,
                  "settings": asdict(settings), "prompt_length": settings.prompt_length, "k": args.kshot,
                  "episodes": args.episodes, "training": info}
     for split in ("test_in", "test_out"):
         refs = dataset.reference_returns(split)
         start = time.perf_counter()
-        result = evaluate(prompt_dt_factory(model, settings, dataset, split, args.kshot, args.seed), task, split,
-                          0, args.seed, specs=dataset.specs(split), name=f"Prompt-DT ({args.kshot} demos)",
+        factory = prompt_dt_factory(model, settings, dataset, split, args.kshot, args.seed,
+                                    prompt_task_shift=args.wrong_prompt)
+        name = f"Prompt-DT ({args.kshot} demos" + (f", prompts of task i+{args.wrong_prompt})" if args.wrong_prompt
+                                                    else ")")
+        result = evaluate(factory, task, split, 0, args.seed, specs=dataset.specs(split), name=name,
                           progress=False, env_seeds=reference_seeds(dataset, split, args.episodes))
         summary = summarize(result, refs)
         seconds = time.perf_counter() - start
@@ -124,6 +128,9 @@ def main() -> None:
                         help="reference episodes per task to run (default: all, on their simulator seeds)")
     parser.add_argument("--kshot", type=int, default=10, help="demonstrations the prompts are drawn from")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--wrong-prompt", type=int, default=0, metavar="SHIFT",
+                        help="ablation: prompt test task i with the demonstrations of task i+SHIFT (mod 9); "
+                             "writes table2-prompt-dt-<task>-shift<SHIFT>.json")
     parser.add_argument("--out", default="results")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -131,7 +138,8 @@ def main() -> None:
     rows = []
     for task in args.tasks:
         result = run(task, args, settings)
-        path = Path(args.out) / f"table2-prompt-dt-{task}.json"
+        suffix = f"-shift{args.wrong_prompt}" if args.wrong_prompt else ""
+        path = Path(args.out) / f"table2-prompt-dt-{task}{suffix}.json"
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(result, indent=2))
         for split in ("test_in", "test_out"):
