@@ -189,11 +189,13 @@ class DecisionTransformer(nn.Module):
         Returns:
             (B, K, act_dim) normalised action predictions.
         """
-        tokens = torch.cat(
-            (self.embed_steps(returns_to_go, observations, timesteps),
-             self.embed_actions(actions, timesteps).unsqueeze(-2)), dim=-2
-        )  # (B, K, 3, H): R_t, o_t, a_t
-        return self.predict_action(self.encode(tokens, mask))
+        return self.predict_action(self.encode(self.embed(returns_to_go, observations, actions, timesteps), mask))
+
+    def embed(self, returns_to_go: torch.Tensor, observations: torch.Tensor, actions: torch.Tensor,
+              timesteps: torch.Tensor) -> torch.Tensor:
+        """(B, K, 3, H) tokens R_t, o_t, a_t of a batch of windows (normalised inputs, as in :meth:`forward`)."""
+        return torch.cat((self.embed_steps(returns_to_go, observations, timesteps),
+                          self.embed_actions(actions, timesteps).unsqueeze(-2)), dim=-2)
 
     @property
     def gpt2(self) -> GPT2Model:

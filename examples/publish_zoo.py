@@ -1,10 +1,13 @@
 """Assemble zoo entries: a trained policy + its recipe + a model card with the measured scores.
 
     python examples/publish_zoo.py he1 ac4 --runs runs/zoo --results results --out zoo
+    python examples/publish_zoo.py he1-shared ac4-shared --results results/shared   # adapters over `backbone`
+    python examples/publish_zoo.py backbone                                          # the shared backbone
 
-Reads the policy trained by ``dtpolicy train <task> --out runs/zoo/<task>``, the Table II results written
-by ``examples/paper_table2.py`` and the training log, and writes ``zoo/<task>/`` (the policy files, the
-recipe and a README.md whose ``model-index`` holds the scores).
+Reads the policy trained by ``dtpolicy train <recipe> --out runs/zoo/<entry>`` (or the shared recipe's
+``runs/zoo/`` outputs), the Table II results written by ``examples/paper_table2.py`` and the training log,
+and writes ``zoo/<entry>/`` (the policy files, the recipe and a README.md whose ``model-index`` holds the
+scores).
 """
 
 from __future__ import annotations
@@ -12,15 +15,40 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import shutil
 from pathlib import Path
 
 from huggingface_hub import EvalResult
 
 from dtpolicy import DTPolicy
-from dtpolicy.recipes import Recipe
+from dtpolicy.multitask import is_backbone_folder
+from dtpolicy.recipes import Recipe, SharedRecipe, load_recipe
+
+DATA = {"expert": "the expert (PPO) episodes", "lqg": "the model-based demonstrations (finite-horizon LQG on each "
+        "task's own model, `datasets/{task}/lqg`, see `dtpolicy.data.model_based`)",
+        "expert+lqg": "the expert (PPO) episodes and the model-based (LQG) demonstrations"}
 
 
-def card(task: str, recipe: Recipe, results: dict, train_seconds: float | None) -> tuple[dict, str]:
+def describe(entry: str, task: str, recipe: Recipe | SharedRecipe) -> tuple[str, str, str]:
+    """(what the model is, its recipe line, how to reproduce it)."""
+    if isinstance(recipe, SharedRecipe):
+        what = (f"It is a LoRA adapter (r = {recipe.adapter.get('lora', {}).get('r', 32)}) with its own embeddings "
+                f"and action head over the shared backbone `{recipe.name}` (a compact GPT-2 trained jointly on "
+                f"{', '.join(recipe.tasks)}, on {DATA[recipe.behaviour].format(task='<task>')} of each family's "
+                f"30 training tasks); the adapter was then trained on `datasets/{task}` alone. Loading it resolves "
+                f"`{recipe.name}` from the zoo.")
+        line = (f"`recipe.json` of `{recipe.name}`: backbone {json.dumps(recipe.backbone)}, per-task "
+                f"{json.dumps(recipe.model)}, joint training {json.dumps(recipe.train)}, adapter "
+                f"{json.dumps(recipe.adapter)}.")
+        cmd = f"dtpolicy train {recipe.name} --out runs/zoo                # the backbone and every adapter"
+        return what, line, cmd
+    what = f"It was trained from scratch on {DATA[recipe.behaviour].format(task=task)} of the 30 training tasks."
+    line = f"`recipe.json` in this folder: model {json.dumps(recipe.model)}, training {json.dumps(recipe.train)}."
+    return what, line, f"dtpolicy train {entry} --out runs/zoo/{entry}               # this model"
+
+
+def card(entry: str, task: str, recipe: Recipe | SharedRecipe, results: dict,
+         train_seconds: float | None) -> tuple[dict, str]:
     evals, rows = [], []
     for split, label in (("test_in", "in-distribution"), ("test_out", "out-of-distribution")):
         r = results[split]
@@ -36,9 +64,10 @@ def card(task: str, recipe: Recipe, results: dict, train_seconds: float | None) 
         f"| {split} | " + " | ".join(f"{results[split]['references'].get(k, float('nan')):.4g}"
                                      for k in ("zero", "medium", "expert")) + " |"
         for split in ("test_in", "test_out"))
+    what, recipe_line, train_cmd = describe(entry, task, recipe)
     body = f"""A Decision Transformer controller for the controlgym task family `{task}` (the paper's multi-task
-setting): trained on the expert episodes of the 30 training tasks of `datasets/{task}`, evaluated on 9
-in-distribution and 9 out-of-distribution unseen tasks.
+setting), evaluated on 9 in-distribution and 9 out-of-distribution unseen tasks of `datasets/{task}`.
+{what}
 
 ## Scores
 
@@ -60,37 +89,67 @@ Reference mean returns (zero / medium / expert):
 
 ## Recipe
 
-`recipe.json` in this folder: model {json.dumps(recipe.model)}, training {json.dumps(recipe.train)}.
+{recipe_line}
 Training time: {f'{train_seconds:.0f} s' if train_seconds else 'not recorded'} on 2 CPU cores (one thread).
 
 ## Reproduce
 
 ```bash
 dtpolicy collect {task}                                   # the dataset (already in datasets/{task})
-dtpolicy train {task} --out runs/zoo/{task}               # this model
-python examples/paper_table2.py {task} --kshot {results['k']} --kshot-steps {results['kshot_steps']}
+{train_cmd}
+DTPOLICY_ZOO_PATH=runs/zoo python examples/paper_table2.py {task} --policy {entry} --kshot {results['k']} \\
+    --kshot-steps {results['kshot_steps']}
 ```
 """
-    return {"model_name": f"dtpolicy-{task}", "eval_results": evals, "datasets": [f"dtpolicy/{task}"]}, body
+    return {"model_name": f"dtpolicy-{entry}", "eval_results": evals, "datasets": [f"dtpolicy/{task}"]}, body
+
+
+def recipe_of(entry: str, runs: Path, zoo: Path) -> Recipe | SharedRecipe:
+    """The recipe that trained ``entry``: beside it, or (an adapter) beside its shared backbone."""
+    for folder in (runs / entry, zoo / entry):
+        if (folder / "recipe.json").is_file():
+            return load_recipe(folder)
+    base = DTPolicy.from_pretrained(runs / entry).config.base_policy
+    if base and (runs / base / "recipe.json").is_file():
+        return load_recipe(runs / base)
+    raise FileNotFoundError(f"no recipe for {entry} in {runs} or {zoo}")
+
+
+def publish_backbone(name: str, runs: Path, out: Path) -> Path:
+    """Copy a shared backbone folder (config, weights, card, recipe) into the zoo."""
+    source = runs / name
+    if not is_backbone_folder(source):
+        raise ValueError(f"{source} is not a shared backbone folder")
+    target = out / name
+    if target.exists():
+        shutil.rmtree(target)
+    shutil.copytree(source, target)
+    return target
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("tasks", nargs="+")
+    parser.add_argument("entries", nargs="+", help="zoo entry names (folders under --runs)")
     parser.add_argument("--runs", default="runs/zoo")
-    parser.add_argument("--results", default="results")
+    parser.add_argument("--results", default="results", help="folder holding table2-<task>.json")
     parser.add_argument("--logs", default="runs/logs")
     parser.add_argument("--out", default="zoo")
     args = parser.parse_args()
-    for task in args.tasks:
-        recipe = Recipe.load(Path(args.out) / task)
-        policy = DTPolicy.from_pretrained(Path(args.runs) / task)
+    runs, out = Path(args.runs), Path(args.out)
+    for entry in args.entries:
+        if is_backbone_folder(runs / entry):
+            print(f"wrote {publish_backbone(entry, runs, out)}")
+            continue
+        recipe = recipe_of(entry, runs, out)
+        policy = DTPolicy.from_pretrained(runs / entry)
+        task = policy.config.task
         results = json.loads((Path(args.results) / f"table2-{task}.json").read_text())
-        log = Path(args.logs) / f"train-{task}.log"
+        log = Path(args.logs) / f"train-{entry}.log"
         match = re.search(r"trained \S+ in (\d+) s", log.read_text()) if log.is_file() else None
-        metadata, body = card(task, recipe, results, float(match.group(1)) if match else None)
-        folder = policy.save_pretrained(Path(args.out) / task, model_card_metadata=metadata, model_card_body=body)
-        recipe.save(folder)
+        metadata, body = card(entry, task, recipe, results, float(match.group(1)) if match else None)
+        folder = policy.save_pretrained(out / entry, model_card_metadata=metadata, model_card_body=body)
+        if isinstance(recipe, Recipe):
+            recipe.save(folder)
         print(f"wrote {folder}")
 
 
