@@ -54,7 +54,10 @@ DT_TRAIN = {"batch_size": 64, "learning_rate": 1e-3, "weight_decay": 1e-4, "grad
 def settings(args: argparse.Namespace, method: str) -> dict[str, Any]:
     """The settings of one method's runs (a stored run with other settings is redone)."""
     if method == "dt":
-        return {"model": DT_MODEL, "train": {**DT_TRAIN, "steps": args.dt_steps}}
+        out = {"model": DT_MODEL, "train": {**DT_TRAIN, "steps": args.dt_steps}}
+        if args.dt_target != "best":
+            out["target"] = args.dt_target
+        return out
     from dtpolicy.baselines import BaselineConfig
 
     if method == "bc":
@@ -81,6 +84,8 @@ def train(method: str, data: Any, trajectories: list, cfg: dict[str, Any], seed:
         result = Trainer(policy, trajectories, TrainConfig(seed=seed, progress=False, **cfg["train"]),
                          action_low=list(-bound), action_high=list(bound)).train()
         seconds = time.perf_counter() - start
+        if cfg.get("target", "best") == "mean":  # prompt with the mean instead of the best training return
+            policy.config.target_return = float(np.mean([t.episode_return for t in trajectories]))
         return policy, seconds, {"target_return": float(policy.config.target_return),
                                  "final_loss": float(np.mean(result.losses[-50:]))}
     from dtpolicy.baselines import BaselineConfig, train_baseline
@@ -182,6 +187,8 @@ def main() -> None:
     parser.add_argument("--datasets", nargs="+", default=list(DATASETS), choices=DATASETS)
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--dt-steps", type=int, default=300)
+    parser.add_argument("--dt-target", default="best", choices=["best", "mean"],
+                        help="DT's return prompt: the best (default) or the mean return of its training data")
     parser.add_argument("--bc-steps", type=int, default=1000)
     parser.add_argument("--cql-steps", type=int, default=2000)
     parser.add_argument("--cql-hidden", nargs="+", type=int, default=[64, 64])
