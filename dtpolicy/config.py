@@ -115,6 +115,9 @@ class DTConfig:
         dropout: dropout in the backbone and the embeddings.
         mlp_hidden: hidden width of the embedding and action-head MLPs (default n_embd).
         use_timestep: add a learned embedding of the absolute timestep.
+        action_inputs: feed the window's past actions to the model. ``False`` zeroes them
+            (the token layout stays), so the policy conditions on returns and observations
+            only and cannot copy its own previous action ("copycat" imitation).
         max_timestep: size of that embedding; later steps reuse the last entry.
         lora: LoRA settings when the backbone carries an adapter, else ``None``.
         base_policy: for an adapter over a compact backbone, where the base
@@ -137,6 +140,7 @@ class DTConfig:
     dropout: float = 0.1
     mlp_hidden: int | None = None
     use_timestep: bool = True
+    action_inputs: bool = True
     max_timestep: int = 1024
     lora: LoraSettings | None = None
     base_policy: str | None = None

@@ -152,7 +152,9 @@ class DecisionTransformer(nn.Module):
                             self._finish_token(self.embed_obs(observations), timesteps)), dim=-2)
 
     def embed_actions(self, actions: torch.Tensor, timesteps: torch.Tensor) -> torch.Tensor:
-        """(..., H) action tokens."""
+        """(..., H) action tokens (of zeros when ``config.action_inputs`` is off)."""
+        if not self.config.action_inputs:
+            actions = torch.zeros_like(actions)
         return self._finish_token(self.embed_action(actions), timesteps)
 
     def encode(self, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

@@ -34,7 +34,7 @@ from .lora import (
 from .model import DecisionTransformer, build_backbone, compact_backbone_config
 from .modelcard import build_model_card
 from .multitask import is_backbone_folder, load_backbone_weights
-from .statistics import best_return
+from .statistics import typical_return
 from .trajectory import Trajectory
 
 WEIGHTS_NAME = "model.safetensors"
@@ -200,7 +200,7 @@ class DTPolicy:
             steps, batch_size, learning_rate, seed: optimisation settings.
             lora: adapter settings for a policy that has none yet (default ``LoraSettings()``).
             progress: show a tqdm progress bar.
-            update_target_return: set the default prompt to the best demonstration's return.
+            update_target_return: set the default prompt to the demonstrations' mean return.
             **train_kwargs: further :class:`~dtpolicy.training.TrainConfig` fields.
 
         Returns:
@@ -225,7 +225,7 @@ class DTPolicy:
                           fit_normalization=False)
         result = trainer.train()
         if update_target_return:
-            self.config.target_return = best_return(trainer.trajectories)
+            self.config.target_return = typical_return(trainer.trajectories)
         return result
 
     def parameter_counts(self) -> tuple[int, int]:

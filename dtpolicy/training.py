@@ -22,8 +22,8 @@ from tqdm.auto import tqdm
 from .io import atomic_save_file, load_weights
 from .lora import is_adapted
 from .sampler import SegmentSampler
-from .statistics import best_return
 from .statistics import fit_normalization as fit_statistics
+from .statistics import typical_return
 from .trajectory import Trajectory, check_trajectories
 
 CHECKPOINT_WEIGHTS = "checkpoint.safetensors"
@@ -100,7 +100,7 @@ class Trainer:
         if fit_normalization:
             policy.config.normalization = fit_statistics(self.trajectories, action_low, action_high)
             policy.config.normalization.validate(policy.config.obs_dim, policy.config.act_dim)
-            policy.config.target_return = best_return(self.trajectories)
+            policy.config.target_return = typical_return(self.trajectories)
             policy.model.refresh_statistics()
         self.sampler = SegmentSampler(self.trajectories, policy.config.context_length)
         self.model = policy.model

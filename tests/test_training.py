@@ -20,7 +20,7 @@ def test_fits_statistics_and_prompt_from_data():
     obs = np.concatenate([t.observations for t in trajs])
     np.testing.assert_allclose(policy.config.normalization.obs_mean, obs.mean(0))
     np.testing.assert_allclose(policy.model.obs_std.numpy(), obs.std(0), rtol=1e-6)
-    assert policy.config.target_return == max(t.episode_return for t in trajs)
+    assert policy.config.target_return == pytest.approx(np.mean([t.episode_return for t in trajs]))
     assert policy.config.normalization.return_scale == pytest.approx(np.mean([abs(t.episode_return) for t in trajs]))
 
 
@@ -95,7 +95,7 @@ def test_finetune_on_ten_demonstrations_improves_a_task_the_model_does_badly_on(
     demos = demonstrations(b=-0.5, n=10, seed=100)
     policy.finetune(demos, steps=300, progress=False)
     after = mean_return(rollout(new_task, policy, 10, seed=500))
-    assert policy.config.target_return == max(t.episode_return for t in demos)
+    assert policy.config.target_return == pytest.approx(np.mean([t.episode_return for t in demos]))
     assert before < 10 * mean_return(demos)  # badly: far worse than the demonstrations
     assert after > mean_return(demos)  # at least as good as its ten demonstrations
     assert after > before + 100
