@@ -5,7 +5,7 @@ import pytest
 import torch
 from _toy import random_trajectories, tiny_policy
 
-from dtpolicy import TrainConfig, Trainer, Trajectory
+from dtpolicy import DTConfig, TrainConfig, Trainer, Trajectory
 from dtpolicy.sampler import SegmentSampler
 
 
@@ -165,3 +165,17 @@ def test_action_bounds_clip():
     policy.reset()
     for x in (-100.0, 0.0, 100.0):
         assert -0.5 <= policy.act(np.array([x]), None if x == -100.0 else 0.0)[0] <= 0.5
+
+
+def test_action_inputs_off_makes_predictions_independent_of_past_actions():
+    for flag in (True, False):
+        policy = tiny_policy(action_inputs=flag)
+        model = policy.model
+        torch.manual_seed(0)
+        rtg, obs = torch.randn(2, 8, 1), torch.randn(2, 8, 3)
+        t, mask = torch.arange(8).repeat(2, 1), torch.ones(2, 8, dtype=torch.bool)
+        a1, a2 = torch.randn(2, 8, 2), torch.randn(2, 8, 2)
+        same = torch.allclose(model(rtg, obs, a1, t, mask), model(rtg, obs, a2, t, mask))
+        assert same is (not flag)
+    # and the setting survives a save/load round trip
+    assert DTConfig.from_dict(tiny_policy(action_inputs=False).config.to_dict()).action_inputs is False
