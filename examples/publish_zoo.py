@@ -43,6 +43,10 @@ def describe(entry: str, task: str, recipe: Recipe | SharedRecipe) -> tuple[str,
         cmd = f"dtpolicy train {recipe.name} --out runs/zoo                # the backbone and every adapter"
         return what, line, cmd
     what = f"It was trained from scratch on {DATA[recipe.behaviour].format(task=task)} of the 30 training tasks."
+    if recipe.model.get("action_inputs") is False:
+        what += (" Its past actions are not fed back to it (`action_inputs: false`): conditioned on returns and "
+                 "observations only, it cannot copy its own previous action (copycat imitation), which on ac4 "
+                 "raised the 0-shot score from 0.88 to 0.97.")
     line = f"`recipe.json` in this folder: model {json.dumps(recipe.model)}, training {json.dumps(recipe.train)}."
     return what, line, f"dtpolicy train {entry} --out runs/zoo/{entry}               # this model"
 
