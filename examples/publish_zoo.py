@@ -43,6 +43,10 @@ def describe(entry: str, task: str, recipe: Recipe | SharedRecipe) -> tuple[str,
         cmd = f"dtpolicy train {recipe.name} --out runs/zoo                # the backbone and every adapter"
         return what, line, cmd
     what = f"It was trained from scratch on {DATA[recipe.behaviour].format(task=task)} of the 30 training tasks."
+    if "lqg" in recipe.behaviour.split("+"):
+        what += (" Its demonstrators are better than the expert that defines score 1, so it scores above 1 "
+                 "zero-shot; k-shot fine-tuning on the (PPO) expert's demonstrations pulls it back towards that "
+                 "expert, so use it zero-shot.")
     if recipe.model.get("action_inputs") is False:
         what += (" Its past actions are not fed back to it (`action_inputs: false`): conditioned on returns and "
                  "observations only, it cannot copy its own previous action (copycat imitation), which on ac4 "
