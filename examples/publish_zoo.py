@@ -36,7 +36,8 @@ def describe(entry: str, task: str, recipe: Recipe | SharedRecipe) -> tuple[str,
                 f"and action head over the shared backbone `{recipe.name}` (a compact GPT-2 trained jointly on "
                 f"{', '.join(recipe.tasks)}, on {DATA[recipe.behaviour].format(task='<task>')} of each family's "
                 f"30 training tasks); the adapter was then trained on `datasets/{task}` alone. Loading it resolves "
-                f"`{recipe.name}` from the zoo.")
+                f"`{recipe.name}` from the zoo. The training time below is the adapter's; the joint stage of the "
+                f"backbone took about 72 min of wall clock, shared with other jobs on 2 CPU cores.")
         line = (f"`recipe.json` of `{recipe.name}`: backbone {json.dumps(recipe.backbone)}, per-task "
                 f"{json.dumps(recipe.model)}, joint training {json.dumps(recipe.train)}, adapter "
                 f"{json.dumps(recipe.adapter)}.")
@@ -60,7 +61,9 @@ def card(entry: str, task: str, recipe: Recipe | SharedRecipe, results: dict,
     evals, rows = [], []
     for split, label in (("test_in", "in-distribution"), ("test_out", "out-of-distribution")):
         r = results[split]
-        for key, shot in (("zero_shot", "0-shot"), ("k_shot", f"{results['k']}-shot")):
+        protocols = (("zero_shot", "0-shot"), ("k_shot", f"{results['k']}-shot")) if results["k"] else (
+            ("zero_shot", "0-shot"),)
+        for key, shot in protocols:
             s = r[key]
             evals.append(EvalResult(task_type="reinforcement-learning", dataset_type=f"dtpolicy/{task}",
                                     dataset_name=f"{task} {label} test tasks", dataset_split=split,
@@ -73,6 +76,8 @@ def card(entry: str, task: str, recipe: Recipe | SharedRecipe, results: dict,
                                      for k in ("zero", "medium", "expert")) + " |"
         for split in ("test_in", "test_out"))
     what, recipe_line, train_cmd = describe(entry, task, recipe)
+    kshot_line = (f"{results['k']}-shot: LoRA fine-tuning on the task's first {results['k']} expert demonstrations "
+                  f"for {results['kshot_steps']} steps." if results["k"] else "k-shot adaptation was not measured.")
     body = f"""A Decision Transformer controller for the controlgym task family `{task}` (the paper's multi-task
 setting), evaluated on 9 in-distribution and 9 out-of-distribution unseen tasks of `datasets/{task}`.
 {what}
@@ -82,8 +87,7 @@ setting), evaluated on 9 in-distribution and 9 out-of-distribution unseen tasks 
 Normalised return (expert PPO = 1, early-stopped PPO = 0), mean ± std over the 9 tasks of each split, on
 the dataset's reference episodes (same simulator seeds as the reference returns). "Ceiling" is the share of
 the way from zero control to the optimal model-based controller (LQG / LQ tracking) where one exists.
-{results['k']}-shot: LoRA fine-tuning on the task's first {results['k']} expert demonstrations for
-{results['kshot_steps']} steps.
+{kshot_line}
 
 | split | protocol | normalised score | ceiling |
 |---|---|---|---|
@@ -105,8 +109,7 @@ Training time: {f'{train_seconds:.0f} s' if train_seconds else 'not recorded'} o
 ```bash
 dtpolicy collect {task}                                   # the dataset (already in datasets/{task})
 {train_cmd}
-DTPOLICY_ZOO_PATH=runs/zoo python examples/paper_table2.py {task} --policy {entry} --kshot {results['k']} \\
-    --kshot-steps {results['kshot_steps']}
+python examples/paper_table2.py {task} --policy {entry} --kshot {results['k']} --kshot-steps {results['kshot_steps']}
 ```
 """
     return {"model_name": f"dtpolicy-{entry}", "eval_results": evals, "datasets": [f"dtpolicy/{task}"]}, body

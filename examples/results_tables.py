@@ -21,10 +21,21 @@ def _load(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
+def _first(root: Path, patterns: str, task: str) -> dict | None:
+    """The first existing file of ``a.json|b.json`` alternatives."""
+    for pattern in patterns.split("|"):
+        result = _load(root / pattern.format(task=task))
+        if result is not None:
+            return result
+    return None
+
+
 def cell(result: dict | None, split: str, key: str, ceiling: bool = False) -> str:
     """``mean ± std`` of one protocol (``zero_shot``, ``k_shot`` or ``prompt_dt``), or its ceiling fraction."""
     if result is None or split not in result or key not in result[split]:
         return "-"
+    if key == "k_shot" and not result.get("k"):
+        return "-"  # a zero-shot-only run (--kshot 0) stores its 0-shot scores under k_shot too
     s = result[split][key]
     if ceiling:
         return f"{s['ceiling_fraction_mean']:.1%}" if "ceiling_fraction_mean" in s else "-"
@@ -37,8 +48,7 @@ def table(root: Path, columns: list[tuple[str, str, str, bool]]) -> str:
              "|---|---|" + "---|" * len(columns)]
     for split, label in SPLITS:
         for task in TASKS:
-            cells = [cell(_load(root / pattern.format(task=task)), split, key, ceil)
-                     for _, pattern, key, ceil in columns]
+            cells = [cell(_first(root, pattern, task), split, key, ceil) for _, pattern, key, ceil in columns]
             if all(c == "-" for c in cells):
                 continue
             lines.append(f"| {label} | {task} | " + " | ".join(cells) + " |")
@@ -56,11 +66,12 @@ def main() -> None:
                        ("ceiling 0-shot", "table2-{task}.json", "zero_shot", True),
                        ("Prompt-DT", "table2-prompt-dt-{task}.json", "prompt_dt", False)]))
     print("\nShared backbone vs per-task models:\n")
-    print(table(root, [("per-task 0-shot", "table2-{task}.json", "zero_shot", False),
-                       ("shared, no adapter 0-shot", "shared-joint/table2-{task}.json", "zero_shot", False),
+    per_task = "action-inputs/table2-{task}.json|table2-{task}.json"  # the same recipe for every task
+    print(table(root, [("per-task 0-shot", per_task, "zero_shot", False),
+                       ("shared, task heads only 0-shot", "shared-joint/table2-{task}.json", "zero_shot", False),
                        ("shared + adapter 0-shot", "shared/table2-{task}.json", "zero_shot", False),
-                       ("per-task 10-shot", "table2-{task}.json", "k_shot", False),
-                       ("shared + adapter 10-shot", "shared/table2-{task}.json", "k_shot", False)]))
+                       ("per-task 10-shot", per_task, "k_shot", False),
+                       ("shared + adapter 10-shot", "shared-kshot/table2-{task}.json", "k_shot", False)]))
     print("\nBeyond the expert (variants):\n")
     print(table(root, [("expert data 0-shot", "table2-{task}.json", "zero_shot", False),
                        ("no action inputs 0-shot", "noact/table2-{task}.json", "zero_shot", False),
