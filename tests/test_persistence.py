@@ -230,3 +230,21 @@ def test_bundled_zoo_entries_load_offline():
         policy.reset()
         action = policy.act(np.zeros(policy.config.obs_dim))
         assert action.shape == (policy.config.act_dim,) and np.all(np.isfinite(action))
+
+
+def test_every_bundled_entry_loads_and_shared_adapters_use_the_shared_backbone():
+    names = available_models()
+    assert {"he1", "ac4", "cm3", "cdr", "burgers"} <= set(names)
+    assert "backbone" not in names  # a shared backbone is not a policy
+    backbones = {}
+    for name in names:
+        policy = DTPolicy.from_pretrained(name)
+        assert name.startswith(policy.config.task)
+        if name.endswith("-shared"):
+            assert policy.config.base_policy == "backbone" and policy.config.lora is not None
+            backbones[name] = {k: v for k, v in policy.model.gpt2.state_dict().items() if "lora_" not in k}
+        policy.reset()
+        assert np.all(np.isfinite(policy.act(np.zeros(policy.config.obs_dim))))
+    first, *rest = backbones.values()
+    for other in rest:  # one backbone under every adapter
+        assert all(torch.equal(first[k], other[k]) for k in first)
