@@ -84,8 +84,8 @@ def train(method: str, data: Any, trajectories: list, cfg: dict[str, Any], seed:
         result = Trainer(policy, trajectories, TrainConfig(seed=seed, progress=False, **cfg["train"]),
                          action_low=list(-bound), action_high=list(bound)).train()
         seconds = time.perf_counter() - start
-        if cfg.get("target", "best") == "mean":  # prompt with the mean instead of the best training return
-            policy.config.target_return = float(np.mean([t.episode_return for t in trajectories]))
+        returns = [t.episode_return for t in trajectories]  # the prompt: the best (default) or mean training return
+        policy.config.target_return = float(np.mean(returns) if cfg.get("target", "best") == "mean" else max(returns))
         return policy, seconds, {"target_return": float(policy.config.target_return),
                                  "final_loss": float(np.mean(result.losses[-50:]))}
     from dtpolicy.baselines import BaselineConfig, train_baseline
