@@ -236,6 +236,11 @@ def _command(args: Any) -> int:
     source = Path(args.recipe)
     if not source.exists() and args.recipe in zoo_entries():
         source = zoo_entries()[args.recipe]
+    config = source / "config.json"
+    if source.is_dir() and not (source / RECIPE_NAME).is_file() and config.is_file():
+        base = json.loads(config.read_text()).get("base_policy")  # an adapter: its backbone's recipe trains it
+        if base in zoo_entries():
+            source = zoo_entries()[base]
     recipe = load_recipe(source)
     if args.dataset:
         recipe.dataset = args.dataset
