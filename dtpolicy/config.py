@@ -22,6 +22,20 @@ class ConfigError(ValueError):
     """A configuration value or file is invalid."""
 
 
+def read_config(folder: str | Path) -> dict[str, Any]:
+    """The JSON object in ``folder/config.json`` (a policy's or a shared backbone's)."""
+    path = Path(folder) / CONFIG_NAME
+    if not path.is_file():
+        raise FileNotFoundError(f"no {CONFIG_NAME} in {folder}: not a dtpolicy model folder")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{path} is not valid JSON: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path} must hold a JSON object")
+    return data
+
+
 def _check_keys(cls: type, data: dict[str, Any], where: str) -> None:
     known = {f.name for f in fields(cls)}
     unknown = sorted(set(data) - known)
@@ -205,13 +219,5 @@ class DTConfig:
     @classmethod
     def load(cls, folder: str | Path) -> DTConfig:
         """Read ``config.json`` from ``folder``."""
-        path = Path(folder) / CONFIG_NAME
-        if not path.is_file():
-            raise FileNotFoundError(f"no {CONFIG_NAME} in {folder}: not a dtpolicy model folder")
-        try:
-            data = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"{path} is not valid JSON: {exc}") from exc
-        if not isinstance(data, dict):
-            raise ConfigError(f"{path} must hold a JSON object")
+        data = read_config(folder)
         return cls.from_dict(data)

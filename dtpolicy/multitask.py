@@ -26,7 +26,7 @@ import torch
 from torch import nn
 from transformers import GPT2Model
 
-from .config import CONFIG_NAME, FORMAT_VERSION, ConfigError, DTConfig, LoraSettings, _check_keys
+from .config import CONFIG_NAME, FORMAT_VERSION, ConfigError, DTConfig, LoraSettings, _check_keys, read_config
 from .io import atomic_directory, atomic_save_file
 from .lora import add_adapter
 from .model import DecisionTransformer, compact_backbone_config
@@ -94,20 +94,6 @@ class BackboneConfig:
             raise ConfigError(f"{folder}: config is newer than this dtpolicy")
         _check_keys(cls, data, f"{folder}/{CONFIG_NAME}")
         return cls(**data)
-
-
-def read_config(folder: str | Path) -> dict[str, Any]:
-    """The raw JSON object in ``folder/config.json``."""
-    path = Path(folder) / CONFIG_NAME
-    if not path.is_file():
-        raise FileNotFoundError(f"no {CONFIG_NAME} in {folder}")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"{path} is not valid JSON: {exc}") from exc
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path} must hold a JSON object")
-    return data
 
 
 def is_backbone_folder(folder: str | Path) -> bool:

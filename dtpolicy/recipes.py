@@ -44,17 +44,11 @@ class Recipe:
 
     @classmethod
     def load(cls, path: str | Path) -> Recipe:
-        """Read a recipe file (or ``recipe.json`` inside a folder)."""
-        path = Path(path)
-        if path.is_dir():
-            path = path / RECIPE_NAME
-        if not path.is_file():
-            raise FileNotFoundError(f"no recipe at {path}")
-        data = json.loads(path.read_text())
-        unknown = set(data) - {f for f in cls.__dataclass_fields__}
-        if unknown:
-            raise ValueError(f"{path}: unknown recipe keys {sorted(unknown)}")
-        return cls(**data)
+        """Read a per-task recipe file (or ``recipe.json`` inside a folder)."""
+        recipe = load_recipe(path)
+        if not isinstance(recipe, cls):
+            raise ValueError(f"{path} holds a {type(recipe).__name__}, not a {cls.__name__}")
+        return recipe
 
     def save(self, folder: str | Path) -> Path:
         """Write ``recipe.json`` into ``folder``."""
