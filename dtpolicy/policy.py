@@ -34,7 +34,7 @@ from .lora import (
 from .model import DecisionTransformer, build_backbone, compact_backbone_config
 from .modelcard import build_model_card
 from .multitask import is_backbone_folder, load_backbone_weights
-from .statistics import typical_return
+from .statistics import check_target_return, targets_for, typical_return
 from .trajectory import Trajectory
 
 WEIGHTS_NAME = "model.safetensors"
@@ -85,14 +85,7 @@ class DTPolicy:
                 stored default (``config.target_return``); an array gives one
                 prompt per environment of a batch.
         """
-        if target_return is None:
-            target = float(self.config.target_return)
-        else:
-            target = np.asarray(target_return, dtype=np.float64)
-            if target.ndim > 1 or not np.all(np.isfinite(target)):
-                raise ValueError(f"target_return must be a finite number or 1-D array, got {target_return!r}")
-            target = float(target) if target.ndim == 0 else target
-        self._target = target
+        self._target = check_target_return(target_return, self.config.target_return)
         self._context = None
 
     @torch.inference_mode()
@@ -178,10 +171,7 @@ class DTPolicy:
         return arr
 
     def _target_for(self, n_envs: int) -> np.ndarray:
-        target = np.asarray(self._target, dtype=np.float64)
-        if target.ndim == 1 and target.shape != (n_envs,):
-            raise ValueError(f"reset() got {target.size} target returns for {n_envs} environments")
-        return np.broadcast_to(target, (n_envs,))
+        return targets_for(self._target, n_envs)
 
     # ------------------------------------------------------------------ training
     def finetune(self, trajectories: Sequence[Trajectory], steps: int = 300, batch_size: int = 64,

@@ -40,7 +40,7 @@ import torch
 from .config import DTConfig
 from .io import atomic_directory, atomic_save_file, load_into, load_weights
 from .model import DecisionTransformer
-from .statistics import best_return
+from .statistics import best_return, check_target_return, targets_for
 from .training import TrainConfig, Trainer, TrainResult
 from .trajectory import Trajectory, check_trajectories
 
@@ -227,6 +227,9 @@ class PromptTrainer(Trainer):
     ``settings.total_length``); normalisation is fitted from all training episodes as Trainer does.
     """
 
+    #: the loss covers the window's real steps, never the prompt's
+    loss_mask_key = "loss_mask"
+
     def __init__(self, policy, tasks: Sequence[Sequence[Trajectory]], settings: PromptSettings,
                  config: TrainConfig | None = None, action_low: Sequence[float] | None = None,
                  action_high: Sequence[float] | None = None) -> None:
@@ -241,16 +244,6 @@ class PromptTrainer(Trainer):
         if np.any(self.sampler.task_sizes < settings.prompt_segments + 1):
             raise ValueError(f"training needs at least {settings.prompt_segments + 1} episodes per task (the "
                              "prompt comes from other episodes than the window)")
-
-    def loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """MSE between predicted and demonstrated normalised actions over the window's real steps."""
-        model, device = self.model, self.policy.device
-        batch = {k: v.to(device) for k, v in batch.items()}
-        target = model.normalize_action(batch["actions"])
-        prediction = model(model.normalize_return(batch["returns_to_go"]), model.normalize_obs(batch["observations"]),
-                           target, batch["timesteps"], batch["mask"])
-        mask = batch["loss_mask"].unsqueeze(-1).to(prediction.dtype)
-        return ((prediction - target) ** 2 * mask).sum() / (mask.sum() * prediction.shape[-1])
 
 
 def train_prompt_dt(tasks: Sequence[Sequence[Trajectory]], settings: PromptSettings, model: dict[str, Any],
@@ -379,23 +372,14 @@ class PromptDTController:
     # ------------------------------------------------------------------ the controller interface
     def reset(self, target_return: float | Sequence[float] | np.ndarray | None = None) -> None:
         """Start new episodes; the next :meth:`act` call is their first step (new prompts are drawn then)."""
-        if target_return is None:
-            target: float | np.ndarray = self.target_return
-        else:
-            target = np.asarray(target_return, dtype=np.float64)
-            if target.ndim > 1 or not np.all(np.isfinite(target)):
-                raise ValueError(f"target_return must be a finite number or 1-D array, got {target_return!r}")
-            target = float(target) if target.ndim == 0 else target
-        self._target = target
+        self._target = check_target_return(target_return, self.target_return)
         self._n = None
 
     def _allocate(self, n: int) -> None:
-        target = np.asarray(self._target, dtype=np.float64)
-        if target.ndim == 1 and target.shape != (n,):
-            raise ValueError(f"reset() got {target.size} target returns for {n} environments")
+        targets = targets_for(self._target, n)
         k, cfg, kp = self.settings.context_length, self.config, self.settings.prompt_length
         self._n = n
-        self._targets = np.broadcast_to(target, (n,)).astype(np.float64)
+        self._targets = targets.astype(np.float64)
         self._remaining = np.zeros(n)
         self._t = np.zeros(n, dtype=np.int64)
         self._len = np.zeros(n, dtype=np.int64)

@@ -48,3 +48,22 @@ def typical_return(trajectories: Sequence[Trajectory]) -> float:
     scores 0.795 prompted with the best training return and 0.878 with the mean).
     """
     return float(np.mean([t.episode_return for t in trajectories]))
+
+
+def check_target_return(target_return: float | Sequence[float] | np.ndarray | None,
+                        default: float) -> float | np.ndarray:
+    """A ``reset(target_return=...)`` argument as a float or a 1-D array (``None``: ``default``)."""
+    if target_return is None:
+        return float(default)
+    target = np.asarray(target_return, dtype=np.float64)
+    if target.ndim > 1 or not np.all(np.isfinite(target)):
+        raise ValueError(f"target_return must be a finite number or 1-D array, got {target_return!r}")
+    return float(target) if target.ndim == 0 else target
+
+
+def targets_for(target: float | np.ndarray, n_envs: int) -> np.ndarray:
+    """One target return per environment: a float broadcast, or an array that must have ``n_envs`` entries."""
+    target = np.asarray(target, dtype=np.float64)
+    if target.ndim == 1 and target.shape != (n_envs,):
+        raise ValueError(f"reset() got {target.size} target returns for {n_envs} environments")
+    return np.broadcast_to(target, (n_envs,))

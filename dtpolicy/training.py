@@ -122,14 +122,17 @@ class Trainer:
         warmup = self.config.warmup_steps
         return self.config.learning_rate * (min(1.0, (step + 1) / warmup) if warmup else 1.0)
 
+    #: the batch entry that marks which steps the loss covers
+    loss_mask_key = "mask"
+
     def loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """MSE between predicted and demonstrated normalised actions over real steps."""
+        """MSE between predicted and demonstrated normalised actions over the steps ``batch[loss_mask_key]`` marks."""
         model, device = self.model, self.policy.device
         batch = {k: v.to(device) for k, v in batch.items()}
         target = model.normalize_action(batch["actions"])
         prediction = model(model.normalize_return(batch["returns_to_go"]), model.normalize_obs(batch["observations"]),
                            target, batch["timesteps"], batch["mask"])
-        mask = batch["mask"].unsqueeze(-1).to(prediction.dtype)
+        mask = batch[self.loss_mask_key].unsqueeze(-1).to(prediction.dtype)
         return ((prediction - target) ** 2 * mask).sum() / (mask.sum() * prediction.shape[-1])
 
     def train(self, resume: bool = True) -> TrainResult:
